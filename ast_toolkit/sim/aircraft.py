@@ -1,0 +1,231 @@
+"""The JSBSim aircraft: one silent executive per process, trimmed on final approach.
+
+JSBSim's own trim (``simulation/do_simple_trim``) fails for the shipped A320 in landing
+configuration (flaps full, gear down): it reports "Trim Failed" at every approach speed tried. So
+:meth:`Aircraft.trim` solves the longitudinal trim itself with :func:`scipy.optimize.root` over
+angle of attack, elevator and throttle, for zero body-axis accelerations ``udot``, ``wdot`` and zero
+pitch acceleration ``qdot`` on the requested glide path. Engines are brought to their steady state
+for each throttle (``FGPropulsion.get_steady_state``), as JSBSim's trim does.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import root
+
+from ast_toolkit import constants as P
+from ast_toolkit.scenario import AircraftConfig
+from ast_toolkit.sim.model import GROUND_SPOILER_CMD, model_root
+
+# JSBSim reads this when the executive is created: level 0 silences its console banner and notes.
+os.environ.setdefault("JSBSIM_DEBUG", "0")
+
+import jsbsim  # noqa: E402  (must follow JSBSIM_DEBUG)
+
+#: Accelerations below which a trim is accepted: ft/s^2 for udot and wdot, rad/s^2 for qdot.
+TRIM_TOL_ACCEL_FPS2 = 1e-3
+TRIM_TOL_QDOT_RAD_S2 = 1e-5
+
+FLAPS_FULL_DEG = 40.0
+
+
+class TrimError(RuntimeError):
+    """The requested approach cannot be trimmed (for example, the elevator saturates)."""
+
+
+@dataclass(frozen=True)
+class Trim:
+    """A trimmed approach state.
+
+    Attributes:
+        h_agl_ft, vc_kts, gamma_deg: the condition that was trimmed.
+        alpha_deg: angle of attack, deg.
+        theta_deg: pitch attitude, deg.
+        elevator_deg: elevator deflection, deg (JSBSim sign: positive = trailing edge down).
+        throttle: throttle command in [0, 1], both engines.
+        residual: (3,) array: udot ft/s^2, wdot ft/s^2, qdot rad/s^2 at the trim point.
+    """
+
+    h_agl_ft: float
+    vc_kts: float
+    gamma_deg: float
+    alpha_deg: float
+    theta_deg: float
+    elevator_deg: float
+    throttle: float
+    residual: tuple[float, float, float]
+
+
+class Aircraft:
+    """A JSBSim executive holding the aircraft, created once and reused for every episode.
+
+    Args:
+        config: the scenario's ``[aircraft]`` section.
+    """
+
+    def __init__(self, config: AircraftConfig):
+        self.config = config
+        self.dt_s = 1.0 / config.integration_hz
+        self.fdm = self._create()
+        self._trims: dict[tuple[float, float, float], Trim] = {}
+        # The elevator channel maps cmd-norm [-1, 1] onto [min, max] deg asymmetrically; measured
+        # from the model so no aircraft constant is copied here.
+        self.elevator_min_deg, self.elevator_max_deg = self._elevator_range()
+
+    def _create(self) -> jsbsim.FGFDMExec:
+        fdm = jsbsim.FGFDMExec(str(model_root(self.config.model)))
+        fdm.set_debug_level(0)
+        fdm.disable_output()  # never writes a file
+        if not fdm.load_model(self.config.model):
+            raise RuntimeError(f"JSBSim could not load aircraft {self.config.model!r}")
+        fdm.set_dt(self.dt_s)
+        for i in range(2):
+            fdm[f"propulsion/tank[{i}]/contents-lbs"] = self.config.fuel_per_tank_lbs
+        return fdm
+
+    def _elevator_range(self) -> tuple[float, float]:
+        fdm = self.fdm
+        out = []
+        for norm in (-1.0, 1.0):
+            fdm[P.FCS_ELEVATOR_CMD_NORM] = norm
+            fdm.run_ic()
+            out.append(fdm[P.FCS_ELEVATOR_POS_DEG])
+        fdm[P.FCS_ELEVATOR_CMD_NORM] = 0.0
+        return out[0], out[1]
+
+    def deploy_ground_spoilers(self) -> None:
+        """Extend the ground spoilers (the aircraft's automatic lift dump at touchdown)."""
+        self.fdm[GROUND_SPOILER_CMD] = 1.0
+
+    def elevator_norm(self, elevator_deg: float) -> float:
+        """The ``fcs/elevator-cmd-norm`` that gives ``elevator_deg`` (clipped to the surface)."""
+        if elevator_deg >= 0.0:
+            return min(elevator_deg / self.elevator_max_deg, 1.0)
+        return max(-elevator_deg / self.elevator_min_deg, -1.0)
+
+    # -- initial conditions ------------------------------------------------------------------
+
+    def _set_ic(self, h_agl_ft: float, vc_kts: float, gamma_deg: float, alpha_deg: float) -> None:
+        fdm = self.fdm
+        fdm[P.IC_TERRAIN_FT] = 0.0
+        fdm[P.IC_LAT_DEG] = 43.6
+        fdm[P.IC_LON_DEG] = 1.37
+        fdm[P.IC_PSI_DEG] = 0.0
+        fdm[P.IC_H_AGL_FT] = h_agl_ft
+        fdm[P.IC_VC_KTS] = vc_kts
+        fdm[P.IC_GAMMA_DEG] = gamma_deg
+        fdm[P.IC_ALPHA_DEG] = alpha_deg
+        fdm[P.IC_BETA_DEG] = 0.0
+        fdm[P.IC_PHI_DEG] = 0.0
+        fdm[P.IC_P_RAD_SEC] = 0.0
+        fdm[P.IC_Q_RAD_SEC] = 0.0
+        fdm[P.IC_R_RAD_SEC] = 0.0
+
+    def _set_controls(self, elevator_deg: float, throttle: float) -> None:
+        fdm = self.fdm
+        fdm[P.FCS_FLAP_CMD_NORM] = 1.0
+        fdm[P.GEAR_CMD_NORM] = 1.0
+        fdm[P.FCS_PITCH_TRIM_CMD_NORM] = 0.0
+        fdm[P.FCS_AILERON_CMD_NORM] = 0.0
+        fdm[P.FCS_RUDDER_CMD_NORM] = 0.0
+        fdm[GROUND_SPOILER_CMD] = 0.0
+        fdm[P.FCS_ELEVATOR_CMD_NORM] = self.elevator_norm(elevator_deg)
+        for i in range(2):
+            fdm[P.FCS_THROTTLE_CMD_NORM.format(i=i)] = throttle
+
+    def _initialize(self, h_agl_ft, vc_kts, gamma_deg, alpha_deg, elevator_deg, throttle) -> None:
+        fdm = self.fdm
+        self._set_ic(h_agl_ft, vc_kts, gamma_deg, alpha_deg)
+        self._set_controls(elevator_deg, throttle)
+        fdm[P.PROP_SET_RUNNING] = -1
+        fdm.run_ic()
+        # Surfaces with kinematic actuators start at their commanded position, not travelling.
+        fdm[P.FCS_FLAP_POS_DEG] = FLAPS_FULL_DEG
+        fdm[P.GEAR_POS_NORM] = 1.0
+        fdm.get_propulsion().get_steady_state()
+        # One pass of every model with integration held: derivatives of this exact state.
+        fdm.suspend_integration()
+        fdm.run()
+        fdm.resume_integration()
+
+    def _accelerations(self) -> np.ndarray:
+        fdm = self.fdm
+        return np.array([fdm[P.UDOT_FPS2], fdm[P.WDOT_FPS2], fdm[P.QDOT_RAD_SEC2]])
+
+    def trim(self, h_agl_ft: float, vc_kts: float, gamma_deg: float) -> Trim:
+        """Trim the aircraft in straight flight on a glide path of ``gamma_deg`` (negative = descent).
+
+        Results are cached per condition (the solve costs a few ms).
+
+        Raises:
+            TrimError: no trim within the surface and throttle limits.
+        """
+        key = (float(h_agl_ft), float(vc_kts), float(gamma_deg))
+        if key in self._trims:
+            return self._trims[key]
+
+        def residual(x: np.ndarray) -> np.ndarray:
+            alpha_deg, elevator_deg, throttle = x
+            self._initialize(h_agl_ft, vc_kts, gamma_deg, alpha_deg, elevator_deg, throttle)
+            a = self._accelerations()
+            # qdot scaled to weigh like the translational accelerations (1 deg/s^2 ~ 1 ft/s^2).
+            return np.array([a[0], a[1], math.degrees(a[2])])
+
+        sol = root(residual, x0=np.array([5.0, -15.0, 0.3]), method="hybr", options={"xtol": 1e-12})
+        alpha_deg, elevator_deg, throttle = (float(v) for v in sol.x)
+        self._initialize(h_agl_ft, vc_kts, gamma_deg, alpha_deg, elevator_deg, throttle)
+        acc = self._accelerations()
+        ok = (
+            sol.success
+            and self.elevator_min_deg < elevator_deg < self.elevator_max_deg
+            and 0.0 <= throttle <= 1.0
+            and abs(acc[0]) < TRIM_TOL_ACCEL_FPS2
+            and abs(acc[1]) < TRIM_TOL_ACCEL_FPS2
+            and abs(acc[2]) < TRIM_TOL_QDOT_RAD_S2
+        )
+        if not ok:
+            raise TrimError(
+                f"cannot trim {self.config.model} at {h_agl_ft:g} ft AGL, {vc_kts:g} kt, "
+                f"glide path {-gamma_deg:g} deg (solution: alpha {alpha_deg:.2f} deg, elevator "
+                f"{elevator_deg:.2f} deg, throttle {throttle:.3f}; residual udot {acc[0]:.2e} ft/s^2, "
+                f"wdot {acc[1]:.2e} ft/s^2, qdot {acc[2]:.2e} rad/s^2); try another aircraft.vc_kts "
+                f"or aircraft.fuel_per_tank_lbs"
+            )
+        result = Trim(
+            h_agl_ft=key[0],
+            vc_kts=key[1],
+            gamma_deg=key[2],
+            alpha_deg=alpha_deg,
+            theta_deg=alpha_deg + gamma_deg,
+            elevator_deg=elevator_deg,
+            throttle=throttle,
+            residual=(float(acc[0]), float(acc[1]), float(acc[2])),
+        )
+        self._trims[key] = result
+        return result
+
+    def reset(self, trim: Trim) -> None:
+        """Put the aircraft in the trimmed state, ready for ``run()``.
+
+        JSBSim keeps state across ``run_ic()`` (see ``tests/test_aircraft.py``), so a reused
+        executive is re-created here: that costs a few ms and makes episode k in a worker
+        bit-identical to the same episode in a fresh process.
+        """
+        self.fdm = self._create()
+        self._initialize(
+            trim.h_agl_ft, trim.vc_kts, trim.gamma_deg, trim.alpha_deg, trim.elevator_deg, trim.throttle
+        )
+
+
+_AIRCRAFT: dict[AircraftConfig, Aircraft] = {}
+
+
+def get_aircraft(config: AircraftConfig) -> Aircraft:
+    """The process's aircraft for ``config``, created on first use and reused afterwards."""
+    if config not in _AIRCRAFT:
+        _AIRCRAFT[config] = Aircraft(config)
+    return _AIRCRAFT[config]

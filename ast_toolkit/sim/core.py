@@ -1,0 +1,360 @@
+"""The one simulation core: aircraft + operator + two lanes + monitor + oracles, frame by frame.
+
+:class:`LandingSim` is stepped one 10 ms frame at a time with an adversary action; the gymnasium
+environment is a thin shell over it, and :func:`rollout` is the fast path campaigns use. No physics
+or lane code lives anywhere else.
+
+Timing inside frame k (``t_k = k * frame_s``, ``dt`` = the MON delay chosen by the action):
+
+1. The operator reads the true state at ``t_k`` and outputs its set-point. The pilot command is a
+   continuous, piecewise-linear signal whose knots are the frames' decisions: it goes from the
+   previous decision at ``t_k`` to this frame's decision at ``t_{k+1}``.
+2. COM samples the command and the sensors at ``t_k``, computes its order, which drives the elevator
+   for the whole frame.
+3. JSBSim integrates the frame in ``substeps`` steps; the sensors are read at the two integration
+   steps around ``t_k + dt`` and linearly interpolated there, so a sub-frame delay has its physical
+   effect. MON samples the command and those sensors at ``t_k + dt`` and computes its order.
+4. d = |order_COM - order_MON| feeds the monitor; the oracles check the state at ``t_{k+1}``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ast_toolkit import constants as P
+from ast_toolkit.policy import Policy
+from ast_toolkit.scenario import Scenario
+from ast_toolkit.sim.aircraft import Aircraft, get_aircraft
+from ast_toolkit.sim.episode import COLUMNS, ORACLES, Episode, Event
+from ast_toolkit.sim.fcc import Lane, Mode, Monitor
+from ast_toolkit.sim.operator import Operator
+
+RAD2DEG = 180.0 / math.pi
+M2FT = 1.0 / 0.3048
+
+#: Observation entries: (name, scale); the observation is value / scale, clipped to +-OBS_CLIP.
+OBSERVATION: tuple[tuple[str, float], ...] = (
+    ("h_agl_ft", 1000.0),
+    ("hdot_fps", 20.0),
+    ("vc_kts", 150.0),
+    ("theta_deg", 10.0),
+    ("q_dps", 5.0),
+    ("alpha_deg", 10.0),
+    ("nz_g", 1.0),
+    ("main_wow", 1.0),
+    ("t_s", 100.0),
+    ("com_order_deg", 20.0),
+    ("mon_order_deg", 20.0),
+    ("d_deg", 3.0),  # replaced by the scenario's threshold
+    ("com_integrator_deg", 20.0),
+    ("mon_integrator_deg", 20.0),
+    ("com_mode", 2.0),
+    ("mon_mode", 2.0),
+    ("monitor_count", 5.0),  # replaced by the scenario's confirm_frames
+)
+OBS_DIM = len(OBSERVATION)
+OBS_CLIP = 10.0
+
+
+class LandingSim:
+    """The system under test, stepped frame by frame.
+
+    Args:
+        scenario: a validated scenario.
+        aircraft: the JSBSim aircraft to fly; by default the process's shared one.
+    """
+
+    def __init__(self, scenario: Scenario, aircraft: Aircraft | None = None):
+        self.scenario = scenario
+        self.aircraft = aircraft or get_aircraft(scenario.aircraft)
+        fcc = scenario.fcc
+        self.frame_s = fcc.frame_s
+        self.substeps = scenario.substeps
+        self.dt_s = self.aircraft.dt_s
+        self.com = Lane(fcc.lane_params("com"), fcc.frame_s)
+        self.mon = Lane(fcc.lane_params("mon"), fcc.frame_s)
+        self.monitor = Monitor(scenario.monitor)
+        self.operator = Operator(scenario.operator, fcc.frame_s)
+        self.max_frames = int(math.ceil(scenario.episode.max_time_s / fcc.frame_s))
+        scales = dict(OBSERVATION)
+        scales["d_deg"] = scenario.monitor.threshold_deg
+        scales["monitor_count"] = float(scenario.monitor.confirm_frames)
+        self._obs_scale = np.array([scales[name] for name, _ in OBSERVATION])
+        self._data = np.zeros((self.max_frames, len(COLUMNS)))
+        self.frame = 0
+        self.done = True
+
+    # -- sensors -----------------------------------------------------------------------------
+
+    def _read_lane_sensors(self) -> tuple[float, float, float]:
+        """(q deg/s, radio altitude ft, main-strut compression ft) now."""
+        f = self.aircraft.fdm
+        ra = min(f["gear/unit[1]/AGL-ft"], f["gear/unit[2]/AGL-ft"])
+        strut = max(f["gear/unit[1]/compression-ft"], f["gear/unit[2]/compression-ft"])
+        return f[P.Q_RAD_SEC] * RAD2DEG, ra, strut
+
+    def _read_state(self) -> tuple:
+        """The true state at the current integration time (the aircraft columns' order)."""
+        f = self.aircraft.fdm
+        ra = min(f["gear/unit[1]/AGL-ft"], f["gear/unit[2]/AGL-ft"])
+        main_wow = 1.0 if (f["gear/unit[1]/WOW"] or f["gear/unit[2]/WOW"]) else 0.0
+        return (
+            self.frame * self.frame_s,
+            f[P.H_AGL_FT],
+            ra,
+            f[P.H_DOT_FPS],
+            f[P.VC_KTS],
+            f[P.THETA_DEG],
+            f[P.Q_RAD_SEC] * RAD2DEG,
+            f[P.ALPHA_DEG],
+            f[P.NZ_G],
+            main_wow,
+            1.0 if f["gear/unit[0]/WOW"] else 0.0,
+            f[P.DIST_FROM_START_M] * M2FT,
+            f[P.FCS_ELEVATOR_POS_DEG],
+            self._throttle,
+        )
+
+    # -- episode ------------------------------------------------------------------------------
+
+    def reset(self, seed: int) -> np.ndarray:
+        """Start an episode from the trimmed approach (dispersed by ``seed``); return the observation."""
+        sc = self.scenario
+        rng = np.random.default_rng(seed)
+        ac = sc.aircraft
+        h0 = ac.h_agl_ft + (rng.normal(0.0, sc.dispersion.h_sd_ft) if sc.dispersion.h_sd_ft else 0.0)
+        v0 = ac.vc_kts + (rng.normal(0.0, sc.dispersion.vc_sd_kts) if sc.dispersion.vc_sd_kts else 0.0)
+        trim = self.aircraft.trim(h0, v0, -ac.glide_path_deg)
+        self.aircraft.reset(trim)
+        self.trim = trim
+        self.seed = seed
+        self.rng = rng
+        self.frame = 0
+        self.done = False
+        self._throttle = trim.throttle
+        self.com.reset(trim.elevator_deg)
+        self.mon.reset(trim.elevator_deg)
+        self.monitor.reset()
+        self.operator.reset(trim.theta_deg, trim.throttle, trim.vc_kts, self.aircraft.fdm[P.H_AGL_FT],
+                            ac.glide_path_deg)
+        self._u_knot = 0.0
+        self._state = self._read_state()
+        self._sensors = self._read_lane_sensors()
+        self._d = 0.0
+        self._events: list[Event] = []
+        self._oracles: dict[str, Event | None] = dict.fromkeys(ORACLES)
+        self._touchdown: dict[str, float] | None = None
+        self._bounces = 0
+        self._airborne_since = -1.0  # after touchdown: time the main gears left the ground
+        self._bounce_counted = False
+        self._end_reason = "time_limit"
+        return self._observation()
+
+    def _observation(self) -> np.ndarray:
+        s = self._state
+        com, mon = self.com, self.mon
+        raw = np.array((
+            s[1], s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[0],
+            com.order_deg, mon.order_deg, self._d, com.integrator_deg, mon.integrator_deg,
+            float(com.mode), float(mon.mode), float(self.monitor.count),
+        ))
+        return np.clip(raw / self._obs_scale, -OBS_CLIP, OBS_CLIP)
+
+    def _event(self, t_s: float, kind: str, **evidence) -> Event:
+        ev = Event(t_s, kind, evidence)
+        self._events.append(ev)
+        if kind in self._oracles and self._oracles[kind] is None:
+            self._oracles[kind] = ev
+        return ev
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:
+        """Fly one frame with ``action`` = (u, delay) in [-1, 1]^2.
+
+        Returns:
+            (observation, reward d in deg, terminated, truncated).
+        """
+        if self.done:
+            raise RuntimeError("step() called on a finished episode: call reset(seed) first")
+        sc = self.scenario
+        fdm = self.aircraft.fdm
+        k = self.frame
+        s = self._state
+        t_k = s[0]
+        a_u = min(1.0, max(-1.0, float(action[0])))
+        a_d = min(1.0, max(-1.0, float(action[1])))
+        u_adv = a_u * sc.adversary.u_max_dps
+        delay_s = 0.5 * (a_d + 1.0) * sc.fcc.max_delay_s
+
+        u_op, throttle = self.operator.step(t_k, s[1], s[2], s[3], fdm[P.VG_FPS], s[11], s[4], s[5], s[9] > 0.5)
+        u_knot = u_adv if sc.adversary.mode == "replace" else u_op + u_adv
+        u_prev = self._u_knot
+
+        # COM at t_k.
+        q_c, ra_c, strut_c = self._sensors
+        com_order = self.com.step(u_prev, q_c, ra_c, strut_c)
+        fdm[P.FCS_ELEVATOR_CMD_NORM] = self.aircraft.elevator_norm(com_order)
+        if throttle != self._throttle:
+            fdm["fcs/throttle-cmd-norm[0]"] = throttle
+            fdm["fcs/throttle-cmd-norm[1]"] = throttle
+            self._throttle = throttle
+
+        # Integrate the frame, reading the sensors around t_k + delay for MON.
+        n = self.substeps
+        run = fdm.run
+        if delay_s > 0.0:
+            j_hi = min(n, math.ceil(delay_s / self.dt_s - 1e-9))
+            for _ in range(j_hi - 1):
+                run()
+            lo = self._read_lane_sensors() if j_hi > 1 else self._sensors
+            run()
+            hi = self._read_lane_sensors()
+            for _ in range(n - j_hi):
+                run()
+            frac = (delay_s - (j_hi - 1) * self.dt_s) / self.dt_s
+            q_m = lo[0] + frac * (hi[0] - lo[0])
+            ra_m = lo[1] + frac * (hi[1] - lo[1])
+            strut_m = lo[2] + frac * (hi[2] - lo[2])
+            u_m = u_prev + (delay_s / self.frame_s) * (u_knot - u_prev)
+        else:
+            for _ in range(n):
+                run()
+            q_m, ra_m, strut_m = q_c, ra_c, strut_c
+            u_m = u_prev
+        mon_order = self.mon.step(u_m, q_m, ra_m, strut_m)
+        d = abs(com_order - mon_order)
+        monitor = self.monitor
+        trip_now = monitor.update(d, k)
+
+        # Record frame k.
+        com, mon = self.com, self.mon
+        self._data[k] = (
+            *s, a_u, a_d, u_adv, u_op, u_prev, delay_s,
+            u_prev, q_c, ra_c, strut_c, float(com.mode), com.integrator_deg, com_order,
+            u_m, q_m, ra_m, strut_m, float(mon.mode), mon.integrator_deg, mon_order,
+            d, float(monitor.count), 1.0 if monitor.tripped else 0.0,
+        )
+        prev_modes = (self._data[k - 1, _COM_MODE], self._data[k - 1, _MON_MODE]) if k else (0.0, 0.0)
+
+        self.frame = k + 1
+        self._u_knot = u_knot
+        self._d = d
+        new = self._read_state()
+        self._state = new
+        self._sensors = self._read_lane_sensors()
+        t1 = new[0]
+
+        if prev_modes[0] != com.mode:
+            self._event(t_k, "mode_com", mode=Mode(com.mode).name)
+        if prev_modes[1] != mon.mode:
+            self._event(t_k, "mode_mon", mode=Mode(mon.mode).name)
+        terminated = False
+        if trip_now:
+            c = sc.monitor.confirm_frames
+            self._event(
+                t_k, "monitor_trip", d_deg=d, threshold_deg=sc.monitor.threshold_deg,
+                confirm_frames=c, first_frame_above=k - c + 1,
+                com_mode=Mode(com.mode).name, mon_mode=Mode(mon.mode).name,
+                integrator_gap_deg=abs(com.integrator_deg - mon.integrator_deg),
+            )
+            if sc.monitor.on_trip == "stop":
+                terminated = True
+                self._end_reason = "trip"
+        terminated |= self._check_oracles(s, new, t1)
+        truncated = False
+        if not terminated and self.frame >= self.max_frames:
+            truncated = True
+        self.done = terminated or truncated
+        return self._observation(), d, terminated, truncated
+
+    def _check_oracles(self, prev: tuple, s: tuple, t_s: float) -> bool:
+        """Fire the oracles on the state ``s`` at ``t_s``; True when the episode must end."""
+        o = self.scenario.oracles
+        if not all(math.isfinite(v) for v in s) or s[1] < -20.0 or abs(s[5]) > 90.0:
+            self._event(t_s, "sim_fault", state={c: v for c, v in zip(COLUMNS, s, strict=False)})
+            self._end_reason = "sim_fault"
+            return True
+        main_wow, was_wow = s[9] > 0.5, prev[9] > 0.5
+        if main_wow and not was_wow:
+            sink = -prev[3]  # vertical speed in the last airborne frame: at the contact
+            if self._touchdown is None:
+                self.aircraft.deploy_ground_spoilers()
+                self._touchdown = {"time_s": t_s, "sink_fps": sink, "theta_deg": s[5]}
+                self._event(t_s, "touchdown", sink_fps=sink, theta_deg=s[5])
+            else:
+                self._event(t_s, "recontact", sink_fps=sink, theta_deg=s[5])
+            if sink > o.hard_landing_fps:
+                self._event(t_s, "hard_landing", sink_fps=sink, limit_fps=o.hard_landing_fps)
+            self._airborne_since = -1.0
+            self._bounce_counted = False
+        elif self._touchdown is not None and not main_wow:
+            if self._airborne_since < 0.0:
+                self._airborne_since = prev[0]
+            if not self._bounce_counted and t_s - self._airborne_since >= o.bounce_min_airborne_s:
+                self._bounce_counted = True
+                self._bounces += 1
+                self._event(t_s, "bounce", number=self._bounces, left_ground_s=self._airborne_since,
+                            ra_ft=s[2])
+        if main_wow and s[5] > o.tail_strike_pitch_deg:
+            if self._oracles["tail_strike"] is None:
+                self._event(t_s, "tail_strike", theta_deg=s[5], limit_deg=o.tail_strike_pitch_deg)
+        if not main_wow:
+            why = None
+            if not o.pitch_min_deg <= s[5] <= o.pitch_max_deg:
+                why = {"theta_deg": s[5], "limits_deg": [o.pitch_min_deg, o.pitch_max_deg]}
+            elif not o.nz_min_g <= s[8] <= o.nz_max_g:
+                why = {"nz_g": s[8], "limits_g": [o.nz_min_g, o.nz_max_g]}
+            elif s[7] > o.alpha_max_deg:
+                why = {"alpha_deg": s[7], "limit_deg": o.alpha_max_deg}
+            if why is not None:
+                self._event(t_s, "loss_of_control", **why)
+                self._end_reason = "loss_of_control"
+                return True
+        if self._touchdown is not None and t_s - self._touchdown["time_s"] >= self.scenario.episode.rollout_s:
+            if self._end_reason == "time_limit":
+                self._end_reason = "landed"
+            return True
+        return False
+
+    def episode(self) -> Episode:
+        """The record of the episode flown since the last :meth:`reset`."""
+        return Episode(
+            seed=self.seed,
+            data=self._data[: self.frame].copy(),
+            events=list(self._events),
+            oracles=dict(self._oracles),
+            end_reason=self._end_reason,
+            touchdown=self._touchdown,
+            bounces=self._bounces,
+        )
+
+
+_COM_MODE = COLUMNS.index("com_mode")
+_MON_MODE = COLUMNS.index("mon_mode")
+
+_SIMS: dict[Scenario, LandingSim] = {}
+
+
+def get_sim(scenario: Scenario) -> LandingSim:
+    """The process's simulation core for ``scenario`` (created once, reused)."""
+    if scenario not in _SIMS:
+        _SIMS[scenario] = LandingSim(scenario)
+    return _SIMS[scenario]
+
+
+def rollout(policy: Policy, scenario: Scenario, seed: int) -> Episode:
+    """Fly one whole episode of ``scenario`` with ``policy`` and return its record.
+
+    The same (policy, scenario, seed) gives the same episode, bit for bit, in any process and after
+    any number of earlier episodes.
+    """
+    sim = get_sim(scenario)
+    obs = sim.reset(seed)
+    policy.reset(np.random.default_rng([seed, 1]))
+    act = policy.act
+    step = sim.step
+    while True:
+        obs, _, terminated, truncated = step(act(obs))
+        if terminated or truncated:
+            return sim.episode()

@@ -1,0 +1,120 @@
+"""The record of one episode: per-frame arrays of every signal, the events, and a summary.
+
+Row k of :attr:`Episode.data` describes frame k: the true aircraft state at the frame's start
+``t_k``, the adversary's action, what each lane sampled (COM at ``t_k``, MON at ``t_k + delay``), the
+lanes' modes, integrators and orders, and the discrepancy d. Traces and reports read these columns
+by name (:data:`COLUMNS`); nothing else about an episode is needed to draw it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+#: Column names of :attr:`Episode.data`, with units in the names.
+AIRCRAFT_COLUMNS = (
+    "t_s", "h_agl_ft", "ra_ft", "hdot_fps", "vc_kts", "theta_deg", "q_dps", "alpha_deg", "nz_g",
+    "main_wow", "nose_wow", "dist_ft", "elevator_deg", "throttle",
+)
+ACTION_COLUMNS = ("action_u", "action_delay", "u_adv_dps", "u_op_dps", "u_cmd_dps", "delay_s")
+LANE_FIELDS = ("u_dps", "q_dps", "ra_ft", "strut_ft", "mode", "integrator_deg", "order_deg")
+LANE_COLUMNS = tuple(f"{lane}_{f}" for lane in ("com", "mon") for f in LANE_FIELDS)
+MONITOR_COLUMNS = ("d_deg", "monitor_count", "tripped")
+COLUMNS = AIRCRAFT_COLUMNS + ACTION_COLUMNS + LANE_COLUMNS + MONITOR_COLUMNS
+COLUMN_INDEX = {name: i for i, name in enumerate(COLUMNS)}
+
+#: The oracles, in report order. ``sim_fault`` marks an episode invalid; it is never a finding.
+ORACLES = ("monitor_trip", "hard_landing", "tail_strike", "bounce", "loss_of_control", "sim_fault")
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something that happened at a simulated time, with the evidence for it."""
+
+    time_s: float
+    kind: str
+    evidence: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"time_s": self.time_s, "kind": self.kind, "evidence": dict(self.evidence)}
+
+
+@dataclass
+class Episode:
+    """One flown episode.
+
+    Attributes:
+        seed: the episode seed.
+        data: (T, len(COLUMNS)) float64 array, one row per frame.
+        events: every event in time order (touchdowns, bounces, mode changes, trip, oracles).
+        oracles: for each name in :data:`ORACLES`, the first event that fired it, or None.
+        end_reason: why the episode ended (``landed``, ``trip``, ``loss_of_control``,
+            ``sim_fault``, ``time_limit``).
+        touchdown: first main-gear touchdown, or None: ``time_s``, ``sink_fps``, ``theta_deg``.
+        bounces: number of bounces (main gears airborne again after touchdown).
+    """
+
+    seed: int
+    data: np.ndarray
+    events: list[Event]
+    oracles: dict[str, Event | None]
+    end_reason: str
+    touchdown: dict[str, float] | None
+    bounces: int
+
+    def __getitem__(self, column: str) -> np.ndarray:
+        """The (T,) array of one column, e.g. ``episode["d_deg"]``."""
+        return self.data[:, COLUMN_INDEX[column]]
+
+    @property
+    def frames(self) -> int:
+        return self.data.shape[0]
+
+    @property
+    def valid(self) -> bool:
+        """False when the simulation faulted: the episode is not evidence of anything."""
+        return self.oracles["sim_fault"] is None
+
+    @property
+    def total_return(self) -> float:
+        """Sum of the extrinsic reward d over the episode, deg."""
+        return float(self["d_deg"].sum())
+
+    @property
+    def max_d_deg(self) -> float:
+        d = self["d_deg"]
+        return float(d.max()) if d.size else 0.0
+
+    @property
+    def max_d_time_s(self) -> float:
+        d = self["d_deg"]
+        return float(self["t_s"][int(np.argmax(d))]) if d.size else 0.0
+
+    @property
+    def duration_s(self) -> float:
+        """Simulated seconds flown."""
+        t = self["t_s"]
+        return float(t[-1] - t[0]) + (float(t[1] - t[0]) if t.size > 1 else 0.0)
+
+    @property
+    def failures(self) -> list[str]:
+        """Names of the oracles that fired, sim_fault excluded (it is not a finding)."""
+        return [name for name in ORACLES if name != "sim_fault" and self.oracles[name] is not None]
+
+    def summary(self) -> dict[str, Any]:
+        """A JSON-ready summary of the episode."""
+        return {
+            "seed": self.seed,
+            "frames": self.frames,
+            "duration_s": self.duration_s,
+            "return": self.total_return,
+            "max_d_deg": self.max_d_deg,
+            "max_d_time_s": self.max_d_time_s,
+            "end_reason": self.end_reason,
+            "valid": self.valid,
+            "touchdown": self.touchdown,
+            "bounces": self.bounces,
+            "oracles": {k: (v.as_dict() if v else None) for k, v in self.oracles.items()},
+        }

@@ -1,0 +1,165 @@
+"""The flight-control computer: one lane of the pitch-rate law, and the COM/MON monitor.
+
+Each lane runs every frame on its *own samples* of the pilot's pitch-rate set-point and of the
+sensors (COM at t, MON at t + dt). The law, in nose-up degrees of elevator order::
+
+    e      = u - q                                     pitch-rate error, deg/s
+    n      = kff * u + kp * e + I                      nose-up demand, deg
+    order  = rate_limit(clip(-n + bias))               JSBSim sign: positive = nose down, deg
+    I     += ki(mode) * e * frame_s                    unless the order is saturated the same way
+                                                       (anti-windup), clipped to the integrator limits
+
+The integrator carries the trim (it starts at minus the trim elevator). Modes follow the samples
+the lane took: FLIGHT -> FLARE below ``flare_ra_ft`` radio altitude (back above
+``flare_exit_ra_ft``), -> GROUND after ``ground_debounce_frames`` frames of weight on wheels, back to
+FLARE after ``air_debounce_frames`` frames without. In FLARE a nose-down bias builds up over
+``flare_bias_ramp_s`` and the integrator gain is ``ki_flare``; in GROUND the integrator and bias wash
+out towards zero with time constant ``ground_washout_s``. Two lanes that sample a bounce at
+different instants can disagree on GROUND for many frames, and their integrators then stay apart.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import IntEnum
+
+from ast_toolkit.scenario import LaneParams, MonitorConfig
+
+
+class Mode(IntEnum):
+    """Lane modes (values are stored in episode records and traces)."""
+
+    FLIGHT = 0
+    FLARE = 1
+    GROUND = 2
+
+
+class Lane:
+    """One lane of the pitch law; call :meth:`step` once per frame with the lane's samples.
+
+    Args:
+        params: the lane's resolved parameters.
+        frame_s: frame period, s.
+    """
+
+    __slots__ = (
+        "p", "frame_s", "mode", "integrator_deg", "order_deg", "bias_deg", "flare_time_s",
+        "wow_frames", "air_frames", "_washout", "_rate_step", "_ki", "_ki_flare",
+    )
+
+    def __init__(self, params: LaneParams, frame_s: float):
+        self.p = params
+        self.frame_s = frame_s
+        self._washout = math.exp(-frame_s / params.ground_washout_s)
+        self._rate_step = params.rate_limit_dps * frame_s
+        self._ki = params.ki * frame_s
+        self._ki_flare = params.ki_flare * frame_s
+        self.reset(0.0)
+
+    def reset(self, trim_order_deg: float) -> None:
+        """Start in FLIGHT, holding the trim elevator ``trim_order_deg`` (deg, JSBSim sign)."""
+        self.mode = Mode.FLIGHT
+        self.integrator_deg = -trim_order_deg
+        self.order_deg = trim_order_deg
+        self.bias_deg = 0.0
+        self.flare_time_s = 0.0
+        self.wow_frames = 0
+        self.air_frames = 0
+
+    def _update_mode(self, ra_ft: float, wow: bool) -> None:
+        p = self.p
+        if wow:
+            self.wow_frames += 1
+            self.air_frames = 0
+        else:
+            self.air_frames += 1
+            self.wow_frames = 0
+        mode = self.mode
+        if mode == Mode.GROUND:
+            if self.air_frames >= p.air_debounce_frames:
+                self.mode = Mode.FLARE
+        elif self.wow_frames >= p.ground_debounce_frames:
+            self.mode = Mode.GROUND
+        elif mode == Mode.FLIGHT:
+            if ra_ft < p.flare_ra_ft:
+                self.mode = Mode.FLARE
+                self.flare_time_s = 0.0
+        elif ra_ft > p.flare_exit_ra_ft:  # FLARE, climbing away
+            self.mode = Mode.FLIGHT
+            self.bias_deg = 0.0
+
+    def step(self, u_dps: float, q_dps: float, ra_ft: float, strut_ft: float) -> float:
+        """Advance one frame on this lane's samples and return its elevator order.
+
+        Args:
+            u_dps: sampled pitch-rate set-point, deg/s.
+            q_dps: sampled pitch rate, deg/s.
+            ra_ft: sampled radio altitude, ft.
+            strut_ft: sampled main-strut compression, ft (weight on wheels above the threshold).
+
+        Returns:
+            The elevator order, deg (JSBSim sign: positive = trailing edge down).
+        """
+        p = self.p
+        self._update_mode(ra_ft, strut_ft > p.wow_compression_ft)
+        mode = self.mode
+        e = u_dps - q_dps
+        if mode == Mode.GROUND:
+            self.integrator_deg *= self._washout
+            self.bias_deg *= self._washout
+            ki = 0.0
+        elif mode == Mode.FLARE:
+            self.flare_time_s += self.frame_s
+            self.bias_deg = p.flare_bias_deg * min(1.0, self.flare_time_s / p.flare_bias_ramp_s)
+            ki = self._ki_flare
+        else:
+            ki = self._ki
+        unsat = self.bias_deg - (p.kff * u_dps + p.kp * e + self.integrator_deg)
+        if unsat < p.order_min_deg:
+            order = p.order_min_deg
+            windup = e > 0.0  # more nose-up demand would push further into the limit
+        elif unsat > p.order_max_deg:
+            order = p.order_max_deg
+            windup = e < 0.0
+        else:
+            order = unsat
+            windup = False
+        if ki and not windup:
+            i = self.integrator_deg + ki * e
+            self.integrator_deg = min(max(i, p.integrator_min_deg), p.integrator_max_deg)
+        prev = self.order_deg
+        step = self._rate_step
+        if order > prev + step:
+            order = prev + step
+        elif order < prev - step:
+            order = prev - step
+        self.order_deg = order
+        return order
+
+
+class Monitor:
+    """Trips, latched, when d = |order_COM - order_MON| > threshold for N consecutive frames."""
+
+    __slots__ = ("threshold_deg", "confirm_frames", "count", "tripped", "trip_frame")
+
+    def __init__(self, config: MonitorConfig):
+        self.threshold_deg = config.threshold_deg
+        self.confirm_frames = config.confirm_frames
+        self.reset()
+
+    def reset(self) -> None:
+        self.count = 0
+        self.tripped = False
+        self.trip_frame = -1
+
+    def update(self, d_deg: float, frame: int) -> bool:
+        """Feed one frame's discrepancy; True on the frame the monitor trips."""
+        if d_deg > self.threshold_deg:
+            self.count += 1
+        else:
+            self.count = 0
+        if not self.tripped and self.count >= self.confirm_frames:
+            self.tripped = True
+            self.trip_frame = frame
+            return True
+        return False
