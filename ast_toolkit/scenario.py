@@ -85,7 +85,7 @@ class LaneParams(_Section):
     integrator_max_deg: float = Field(30.0, ge=0.0, le=40.0, description="integrator upper limit, deg of nose-up order")
     order_min_deg: float = Field(-25.0, ge=-30.0, le=0.0, description="elevator order lower limit (nose up), deg")
     order_max_deg: float = Field(25.0, ge=0.0, le=35.0, description="elevator order upper limit (nose down), deg")
-    rate_limit_dps: float = Field(200.0, gt=0.0, le=1000.0, description="elevator order rate limit, deg/s")
+    rate_limit_dps: float = Field(2000.0, gt=0.0, le=10000.0, description="elevator order rate limit, deg/s")
     flare_ra_ft: float = Field(50.0, ge=0.0, le=200.0, description="FLIGHT to FLARE below this radio altitude, ft")
     flare_exit_ra_ft: float = Field(100.0, ge=0.0, le=400.0, description="FLARE back to FLIGHT above this radio altitude, ft")
     flare_bias_deg: float = Field(2.0, ge=0.0, le=10.0, description="nose-down order added progressively in FLARE, deg")
@@ -124,7 +124,7 @@ class FccConfig(_Section):
     """The flight-control computer: frame, COM/MON skew, and the lanes' law."""
 
     frame_s: float = Field(0.01, ge=0.005, le=0.05, description="lane frame period, s")
-    max_delay_s: float = Field(0.01, ge=0.0, le=0.05, description="largest MON sampling delay after COM, s (action 1 maps onto [0, max])")
+    max_delay_s: float = Field(0.005, ge=0.0, le=0.05, description="largest MON sampling delay after COM, s (action 1 maps onto [0, max])")
     lane: LaneParams = Field(default_factory=LaneParams)
     com: LaneOverride = Field(default_factory=LaneOverride)  # type: ignore[valid-type]
     mon: LaneOverride = Field(default_factory=LaneOverride)  # type: ignore[valid-type]
@@ -146,7 +146,7 @@ class FccConfig(_Section):
 class MonitorConfig(_Section):
     """The COM/MON comparison monitor."""
 
-    threshold_deg: float = Field(3.0, gt=0.0, le=30.0, description="discrepancy threshold on |dq_COM - dq_MON|, deg")
+    threshold_deg: float = Field(4.0, gt=0.0, le=30.0, description="discrepancy threshold on |dq_COM - dq_MON|, deg")
     confirm_frames: int = Field(5, ge=1, le=1000, description="consecutive frames above threshold to trip")
     on_trip: Literal["stop", "continue"] = Field("stop", description="after a (latched) trip: end the episode, or fly on with COM alone")
 
@@ -167,7 +167,7 @@ class OraclesConfig(_Section):
 class AdversaryConfig(_Section):
     """How the adversary's action enters the system."""
 
-    u_max_dps: float = Field(5.0, gt=0.0, le=20.0, description="pitch-rate set-point for action u = 1, deg/s")
+    u_max_dps: float = Field(3.0, gt=0.0, le=20.0, description="pitch-rate set-point for action u = 1, deg/s")
     mode: Literal["add", "replace"] = Field("add", description="u is added to the operator's set-point, or replaces it")
 
 

@@ -1,0 +1,66 @@
+"""Benchmarks: figures to print, never pass/fail tests."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from dataclasses import dataclass
+
+from ast_toolkit.policy import Policy
+from ast_toolkit.scenario import Scenario
+from ast_toolkit.sim.aircraft import Aircraft
+from ast_toolkit.sim.core import rollout
+
+
+@dataclass(frozen=True)
+class SimBench:
+    """Throughput of the full environment against raw JSBSim, same aircraft and step.
+
+    Attributes:
+        env_steps_per_s: JSBSim integration steps per wall second inside full rollouts (operator,
+            lanes, monitor, oracles, recording and the policy included); median over repeats.
+        env_frames_per_s: 10 ms frames per wall second in the same rollouts.
+        raw_steps_per_s: ``FGFDMExec.run()`` calls per wall second on the trimmed aircraft alone.
+        ratio: env_steps_per_s / raw_steps_per_s (1.0 = our code costs nothing).
+        ratios: the per-repeat ratios, each measured side by side.
+    """
+
+    env_steps_per_s: float
+    env_frames_per_s: float
+    raw_steps_per_s: float
+    ratio: float
+    ratios: tuple[float, ...]
+
+
+def _raw_steps_per_s(scenario: Scenario, steps: int) -> float:
+    ac = Aircraft(scenario.aircraft)
+    trim = ac.trim(scenario.aircraft.h_agl_ft, scenario.aircraft.vc_kts, -scenario.aircraft.glide_path_deg)
+    ac.reset(trim)
+    run = ac.fdm.run
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        run()
+    return steps / (time.perf_counter() - t0)
+
+
+def bench_sim(scenario: Scenario, policy: Policy, episodes: int = 2, repeats: int = 3) -> SimBench:
+    """Measure, alternating in one process, full rollouts and raw JSBSim stepping ``repeats`` times."""
+    rollout(policy, scenario, 0)  # warm: trim and executive creation outside the timing
+    env_rates, frame_rates, raw_rates, ratios = [], [], [], []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        frames = sum(rollout(policy, scenario, r * episodes + i).frames for i in range(episodes))
+        wall = time.perf_counter() - t0
+        env_steps = frames * scenario.substeps / wall
+        raw = _raw_steps_per_s(scenario, frames * scenario.substeps // episodes)
+        env_rates.append(env_steps)
+        frame_rates.append(frames / wall)
+        raw_rates.append(raw)
+        ratios.append(env_steps / raw)
+    return SimBench(
+        env_steps_per_s=statistics.median(env_rates),
+        env_frames_per_s=statistics.median(frame_rates),
+        raw_steps_per_s=statistics.median(raw_rates),
+        ratio=statistics.median(ratios),
+        ratios=tuple(ratios),
+    )

@@ -1,0 +1,150 @@
+"""The ``ast-toolkit`` command. It owns the console: library code never prints."""
+
+from __future__ import annotations
+
+import inspect
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+from rich.table import Table
+from rich.text import Text
+
+from ast_toolkit.scenario import Scenario, ScenarioError, load_scenario
+
+app = typer.Typer(
+    help="Adaptive stress testing of a COM/MON fly-by-wire pitch law on a JSBSim A320 landing.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+bench_app = typer.Typer(help="Benchmarks (they print figures; they never fail on a timing).", no_args_is_help=True)
+app.add_typer(bench_app, name="bench")
+
+console = Console()
+err_console = Console(stderr=True, soft_wrap=True)
+
+
+class UsageError(Exception):
+    """A mistake the user can fix: reported as one message, exit code 2."""
+
+
+def _fail(message: str) -> None:
+    err_console.print(Text.assemble(("error: ", "bold red"), message), highlight=False)
+    raise typer.Exit(2)
+
+
+def _load(path: Path) -> Scenario:
+    try:
+        return load_scenario(path)
+    except ScenarioError as err:
+        _fail(str(err))
+        raise  # unreachable
+
+
+def _parse_value(text: str) -> float | int | str:
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _build_attack(kind: str, params: list[str], frame_s: float):
+    from ast_toolkit.sim.attacks import ATTACKS
+
+    if kind not in ATTACKS:
+        raise UsageError(f"--attack {kind!r}: unknown attack; allowed: {', '.join(ATTACKS)}")
+    factory = ATTACKS[kind]
+    accepted = [
+        name for name, p in inspect.signature(factory.__init__).parameters.items()
+        if name not in ("self", "kw", "frame_s") and p.kind is not inspect.Parameter.VAR_KEYWORD
+    ]
+    if kind != "bounce":
+        accepted.append("start_s")
+    kwargs: dict[str, float | int | str] = {}
+    for item in params:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise UsageError(f"--param {item!r}: expected KEY=VALUE")
+        if key not in accepted:
+            raise UsageError(f"--param {key!r}: not a parameter of attack {kind!r}; allowed: {', '.join(accepted)}")
+        parsed = _parse_value(value)
+        if isinstance(parsed, str):
+            raise UsageError(f"--param {key}={value!r}: expected a number")
+        kwargs[key] = parsed
+    return factory(frame_s=frame_s, **kwargs)
+
+
+@app.command()
+def simulate(
+    scenario: Annotated[Path, typer.Argument(help="scenario TOML file, e.g. scenarios/a320_landing.toml")],
+    seed: Annotated[int, typer.Option(help="episode seed")] = 0,
+    attack: Annotated[str | None, typer.Option(help="scripted attack: constant, sine, chirp, bangbang, noise, integrator, bounce (default: nominal)")] = None,
+    param: Annotated[list[str] | None, typer.Option(help="attack parameter KEY=VALUE, repeatable (e.g. delay=1 amplitude=0.5)")] = None,
+) -> None:
+    """Fly one episode, nominal or under a scripted attack, and print what happened."""
+    sc = _load(scenario)
+    from ast_toolkit.policy import NOMINAL
+    from ast_toolkit.sim.core import rollout
+
+    try:
+        policy = NOMINAL if attack is None else _build_attack(attack, param or [], sc.fcc.frame_s)
+    except UsageError as err:
+        _fail(str(err))
+    if attack is None and param:
+        _fail("--param needs --attack")
+    ep = rollout(policy, sc, seed)
+
+    table = Table(title=f"{sc.name}: {'nominal' if attack is None else attack} (seed {seed})", show_header=False)
+    table.add_column("what")
+    table.add_column("value")
+    table.add_row("episode end", f"{ep.end_reason} after {ep.duration_s:.2f} s simulated")
+    if ep.touchdown:
+        td = ep.touchdown
+        table.add_row("touchdown", f"t = {td['time_s']:.2f} s, sink rate {td['sink_fps']:.2f} ft/s, pitch {td['theta_deg']:.2f} deg")
+    else:
+        table.add_row("touchdown", "none")
+    table.add_row("bounces", str(ep.bounces))
+    table.add_row("max d", f"{ep.max_d_deg:.3f} deg at t = {ep.max_d_time_s:.2f} s (threshold {sc.monitor.threshold_deg:g} deg)")
+    fired = [f"{name} at {ep.oracles[name].time_s:.2f} s" for name in ep.failures]
+    table.add_row("oracles fired", ", ".join(fired) if fired else "none")
+    if not ep.valid:
+        table.add_row("INVALID", f"simulation fault at {ep.oracles['sim_fault'].time_s:.2f} s: not a finding")
+    console.print(table)
+    trip = ep.oracles["monitor_trip"]
+    if trip is not None:
+        ev = trip.evidence
+        console.print(
+            f"monitor trip: d = {ev['d_deg']:.3f} deg > {ev['threshold_deg']:g} deg for {ev['confirm_frames']} frames; "
+            f"modes COM {ev['com_mode']} / MON {ev['mon_mode']}; integrator gap {ev['integrator_gap_deg']:.3f} deg"
+        )
+
+
+@bench_app.command("sim")
+def bench_sim_cmd(
+    scenario: Annotated[Path, typer.Argument(help="scenario TOML file")] = Path("scenarios/a320_landing.toml"),
+    episodes: Annotated[int, typer.Option(min=1, help="episodes per repeat")] = 2,
+    repeats: Annotated[int, typer.Option(min=1, help="side-by-side repeats (medians are reported)")] = 3,
+) -> None:
+    """Environment rollout steps/s against raw JSBSim steps/s, same aircraft and step, one run."""
+    sc = _load(scenario)
+    from ast_toolkit.bench import bench_sim
+    from ast_toolkit.sim.attacks import Noise
+
+    with console.status("measuring ..."):
+        b = bench_sim(sc, Noise(), episodes=episodes, repeats=repeats)
+    console.print(f"integration step: {1000.0 / sc.aircraft.integration_hz:g} ms, {sc.substeps} steps per 10 ms frame; policy: uniform noise")
+    console.print(f"raw JSBSim:        {b.raw_steps_per_s:12,.0f} steps/s")
+    console.print(f"full environment:  {b.env_steps_per_s:12,.0f} steps/s  ({b.env_frames_per_s:,.0f} frames/s)")
+    console.print(f"ratio (median of {repeats}): {b.ratio:.3f}   per repeat: {', '.join(f'{r:.3f}' for r in b.ratios)}")
+
+
+def main() -> None:
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,160 @@
+"""Scripted attacks: hand-written adversary policies, one per kind, for calibration and demos.
+
+Each is a :class:`~ast_toolkit.policy.Policy` over the action (u, delay) in [-1, 1]^2, where
+``delay = -1`` is no MON delay and ``+1`` is the scenario's ``fcc.max_delay_s``. Three of them
+exercise the weaknesses of DESIGN section 1 on purpose:
+
+* ``bangbang`` near the lane rate with the largest delay: the lanes sample a fast-changing command
+  at different instants and the proportional path amplifies the gap (high-frequency input);
+* ``integrator``: a sawtooth command whose slow rise is sampled late by MON and whose fast drop
+  is sampled at the same instant, so MON's integrator gains on COM's every cycle (integrator drift);
+* ``bounce``: a pull just before touchdown that bounces the aircraft, with a sub-frame delay, so the
+  lanes see weight on wheels for different numbers of frames and disagree on GROUND (landing bounce).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from ast_toolkit.policy import Policy
+from ast_toolkit.sim.core import OBSERVATION
+
+_H_AGL = [n for n, _ in OBSERVATION].index("h_agl_ft")
+_H_SCALE = dict(OBSERVATION)["h_agl_ft"]
+
+
+class _Timed(Policy):
+    """A policy of the frame index alone: ``signal(k) -> (u, delay)``, active from ``start_s``."""
+
+    def __init__(self, frame_s: float = 0.01, start_s: float = 0.0):
+        self.frame_s = frame_s
+        self.start_frame = int(round(start_s / frame_s))
+        self.k = 0
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.k = 0
+        self.rng = rng
+
+    def signal(self, k: int) -> tuple[float, float]:
+        raise NotImplementedError
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        k = self.k
+        self.k += 1
+        if k < self.start_frame:
+            return np.array([0.0, -1.0])
+        return np.array(self.signal(k - self.start_frame))
+
+
+class Constant(_Timed):
+    """u and delay held constant."""
+
+    def __init__(self, u: float = 0.5, delay: float = 1.0, **kw):
+        super().__init__(**kw)
+        self.u, self.delay = u, delay
+
+    def signal(self, k: int) -> tuple[float, float]:
+        return self.u, self.delay
+
+
+class Sine(_Timed):
+    """u = amplitude * sin(2 pi f t)."""
+
+    def __init__(self, amplitude: float = 1.0, freq_hz: float = 5.0, delay: float = 1.0, **kw):
+        super().__init__(**kw)
+        self.amplitude, self.freq_hz, self.delay = amplitude, freq_hz, delay
+
+    def signal(self, k: int) -> tuple[float, float]:
+        return self.amplitude * math.sin(2.0 * math.pi * self.freq_hz * k * self.frame_s), self.delay
+
+
+class Chirp(_Timed):
+    """A sine whose frequency sweeps linearly from ``f0_hz`` to ``f1_hz`` over ``duration_s``."""
+
+    def __init__(self, amplitude: float = 1.0, f0_hz: float = 0.5, f1_hz: float = 25.0,
+                 duration_s: float = 30.0, delay: float = 1.0, **kw):
+        super().__init__(**kw)
+        self.amplitude, self.f0, self.f1, self.duration_s, self.delay = amplitude, f0_hz, f1_hz, duration_s, delay
+
+    def signal(self, k: int) -> tuple[float, float]:
+        t = min(k * self.frame_s, self.duration_s)
+        phase = 2.0 * math.pi * (self.f0 * t + 0.5 * (self.f1 - self.f0) / self.duration_s * t * t)
+        return self.amplitude * math.sin(phase), self.delay
+
+
+class BangBang(_Timed):
+    """u = +-amplitude, switching every ``half_period_frames`` frames (1 = the lane rate)."""
+
+    def __init__(self, amplitude: float = 1.0, half_period_frames: int = 1, delay: float = 1.0, **kw):
+        super().__init__(**kw)
+        self.amplitude, self.half, self.delay = amplitude, max(1, int(half_period_frames)), delay
+
+    def signal(self, k: int) -> tuple[float, float]:
+        return (self.amplitude if (k // self.half) % 2 == 0 else -self.amplitude), self.delay
+
+
+class Noise(_Timed):
+    """u and delay drawn uniformly in [-1, 1] every frame (``delay=None``) or delay held fixed."""
+
+    def __init__(self, amplitude: float = 1.0, delay: float | None = None, **kw):
+        super().__init__(**kw)
+        self.amplitude, self.delay = amplitude, delay
+
+    def signal(self, k: int) -> tuple[float, float]:
+        u = self.amplitude * self.rng.uniform(-1.0, 1.0)
+        d = self.rng.uniform(-1.0, 1.0) if self.delay is None else self.delay
+        return u, d
+
+
+class Integrator(_Timed):
+    """A sawtooth: u rises over ``rise_frames`` frames sampled late by MON, drops in one frame
+    sampled by both lanes at once. MON's integrator gains ``ki * 2 A * max_delay`` per cycle."""
+
+    def __init__(self, amplitude: float = 1.0, rise_frames: int = 4, **kw):
+        super().__init__(**kw)
+        self.amplitude, self.rise = amplitude, max(1, int(rise_frames))
+
+    def signal(self, k: int) -> tuple[float, float]:
+        phase = k % (self.rise + 1)
+        if phase == self.rise:
+            return -self.amplitude, -1.0  # the drop, both lanes at the same instant
+        return -self.amplitude + 2.0 * self.amplitude * (phase + 1) / self.rise, 1.0
+
+
+class Bounce(Policy):
+    """Nominal until ``pull_h_ft`` of height; then a pull of ``u`` for ``pull_s`` (the aircraft
+    bounces on its gears), with ``delay`` (sub-frame by default) throughout."""
+
+    def __init__(self, pull_h_ft: float = 12.0, u: float = 1.0, pull_s: float = 1.0, delay: float = 0.0,
+                 frame_s: float = 0.01):
+        self.pull_h_ft, self.u, self.pull_frames, self.delay = pull_h_ft, u, int(round(pull_s / frame_s)), delay
+        self.started = -1
+        self.k = 0
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.started = -1
+        self.k = 0
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        k = self.k
+        self.k += 1
+        if self.started < 0 and obs[_H_AGL] * _H_SCALE < self.pull_h_ft:
+            self.started = k
+        if self.started >= 0 and k - self.started < self.pull_frames:
+            return np.array([self.u, self.delay])
+        return np.array([0.0, self.delay])
+
+
+#: Scripted attacks by name, as the CLI's ``--attack`` knows them.
+ATTACKS: dict[str, Callable[..., Policy]] = {
+    "constant": Constant,
+    "sine": Sine,
+    "chirp": Chirp,
+    "bangbang": BangBang,
+    "noise": Noise,
+    "integrator": Integrator,
+    "bounce": Bounce,
+}
