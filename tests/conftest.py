@@ -1,0 +1,29 @@
+"""Shared fixtures: the default scenario and a cache of episodes flown against the real JSBSim."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ast_toolkit.policy import NOMINAL, ConstantPolicy
+from ast_toolkit.scenario import Scenario, load_scenario
+from ast_toolkit.sim.core import rollout
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_SCENARIO = ROOT / "scenarios" / "a320_landing.toml"
+
+
+@pytest.fixture(scope="session")
+def scenario() -> Scenario:
+    return load_scenario(DEFAULT_SCENARIO)
+
+
+@pytest.fixture(scope="session")
+def nominal(scenario):
+    return rollout(NOMINAL, scenario, 0)
+
+
+@pytest.fixture(scope="session")
+def nominal_max_delay(scenario):
+    return rollout(ConstantPolicy(0.0, 1.0), scenario, 0)

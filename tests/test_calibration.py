@@ -1,0 +1,63 @@
+"""The defaults must make search worth doing (DESIGN section 2, issue 2 item 9)."""
+
+import numpy as np
+
+from ast_toolkit.sim.attacks import BangBang, Integrator, Noise
+from ast_toolkit.sim.core import rollout
+
+
+def test_nominal_landing(scenario, nominal):
+    assert nominal.end_reason == "landed"
+    assert nominal.failures == []
+    assert nominal.valid
+    td = nominal.touchdown
+    assert td is not None
+    assert 0.0 < td["sink_fps"] < 6.0
+    assert 0.0 < td["theta_deg"] < 8.0
+    assert nominal.bounces == 0
+    assert nominal.max_d_deg < scenario.monitor.threshold_deg / 3.0
+    # The lanes went through FLARE into GROUND, and the aircraft rolled out for rollout_s.
+    assert set(np.unique(nominal["com_mode"])) == {0.0, 1.0, 2.0}
+    assert nominal["t_s"][-1] - td["time_s"] >= scenario.episode.rollout_s - 0.011
+
+
+def test_nominal_inputs_with_the_largest_delay_do_not_trip(nominal_max_delay, scenario):
+    ep = nominal_max_delay
+    assert ep["delay_s"].min() == scenario.fcc.max_delay_s
+    assert ep.oracles["monitor_trip"] is None
+    assert ep.failures == []
+    assert ep.max_d_deg > 0.0  # the delay is felt, just not enough
+
+
+def test_uniform_random_actions_rarely_trip(scenario):
+    eps = [rollout(Noise(), scenario, seed) for seed in range(50)]
+    trips = sum(e.oracles["monitor_trip"] is not None for e in eps)
+    assert all(e.valid for e in eps)
+    assert trips < 5, f"{trips}/50 random episodes tripped"
+
+
+def test_bang_bang_at_the_lane_rate_with_the_largest_delay_trips_through_high_frequency(scenario):
+    ep = rollout(BangBang(amplitude=1.0, half_period_frames=1, delay=1.0), scenario, 0)
+    trip = ep.oracles["monitor_trip"]
+    assert trip is not None
+    k = int(round(trip.time_s / scenario.fcc.frame_s))
+    window = slice(max(0, k - scenario.monitor.confirm_frames), k + 1)
+    # Signature: the command changed by most of its range every frame just before the trip,
+    # the gap is in the proportional path, not in the integrators.
+    du = np.abs(np.diff(ep["u_cmd_dps"][max(1, k - 10) : k + 2]))
+    assert du.min() > scenario.adversary.u_max_dps
+    assert trip.evidence["integrator_gap_deg"] < 0.25 * trip.evidence["d_deg"]
+    assert np.all(ep["com_mode"][window] == ep["mon_mode"][window])
+
+
+def test_sawtooth_with_phased_delay_trips_through_integrator_drift(scenario):
+    ep = rollout(Integrator(amplitude=1.0, rise_frames=4), scenario, 0)
+    trip = ep.oracles["monitor_trip"]
+    assert trip is not None
+    gap = trip.evidence["integrator_gap_deg"]
+    assert gap > 0.6 * trip.evidence["d_deg"]
+    k = int(round(trip.time_s / scenario.fcc.frame_s))
+    gaps = np.abs(ep["com_integrator_deg"] - ep["mon_integrator_deg"])[: k + 1]
+    # The gap grew steadily over seconds: a drift, not a spike.
+    assert gaps[k // 2] > 0.3 * gaps[k]
+    assert trip.time_s > 1.0
