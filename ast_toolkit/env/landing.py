@@ -107,7 +107,7 @@ class A320LandingEnv(gym.Env):
 
     def step(self, action):
         obs, reward, terminated, truncated = self.sim.step(np.asarray(action, dtype=np.float64))
-        events = self.sim._events[self._n_events:]
+        events = self.sim.events[self._n_events:]
         self._n_events += len(events)
         info: dict[str, Any] = {"events": [e.as_dict() for e in events]}
         if terminated or truncated:

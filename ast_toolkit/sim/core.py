@@ -317,6 +317,11 @@ class LandingSim:
             return True
         return False
 
+    @property
+    def events(self) -> list[Event]:
+        """The events of the episode so far, in time order (do not modify)."""
+        return self._events
+
     def episode(self) -> Episode:
         """The record of the episode flown since the last :meth:`reset`."""
         return Episode(
