@@ -10,6 +10,8 @@ exercise the weaknesses of DESIGN section 1 on purpose:
   is sampled at the same instant, so MON's integrator gains on COM's every cycle (integrator drift);
 * ``bounce``: a pull just before touchdown that bounces the aircraft, with a sub-frame delay, so the
   lanes see weight on wheels for different numbers of frames and disagree on GROUND (landing bounce).
+  With the default ground spoilers, rebound damping and ``u_max_dps`` it does not yet make the
+  aircraft bounce: no test claims this mechanism trips (open work, see the issue tracker).
 """
 
 from __future__ import annotations
