@@ -191,6 +191,8 @@ class LandingSim:
         u_knot = u_adv if sc.adversary.mode == "replace" else u_op + u_adv
         u_prev = self._u_knot
 
+        modes_before = (self.com.mode, self.mon.mode)
+
         # COM at t_k.
         q_c, ra_c, strut_c = self._sensors
         com_order = self.com.step(u_prev, q_c, ra_c, strut_c)
@@ -235,7 +237,6 @@ class LandingSim:
             u_m, q_m, ra_m, strut_m, float(mon.mode), mon.integrator_deg, mon_order,
             d, float(monitor.count), 1.0 if monitor.tripped else 0.0,
         )
-        prev_modes = (self._data[k - 1, _COM_MODE], self._data[k - 1, _MON_MODE]) if k else (0.0, 0.0)
 
         self.frame = k + 1
         self._u_knot = u_knot
@@ -245,9 +246,9 @@ class LandingSim:
         self._sensors = self._read_lane_sensors()
         t1 = new[0]
 
-        if prev_modes[0] != com.mode:
+        if modes_before[0] != com.mode:
             self._event(t_k, "mode_com", mode=Mode(com.mode).name)
-        if prev_modes[1] != mon.mode:
+        if modes_before[1] != mon.mode:
             self._event(t_k, "mode_mon", mode=Mode(mon.mode).name)
         terminated = False
         if trip_now:
@@ -335,8 +336,6 @@ class LandingSim:
         )
 
 
-_COM_MODE = COLUMNS.index("com_mode")
-_MON_MODE = COLUMNS.index("mon_mode")
 
 _SIMS: dict[Scenario, LandingSim] = {}
 
