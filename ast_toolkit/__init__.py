@@ -2,6 +2,19 @@
 
 Layers, data flowing one way: ``scenario`` (validated TOML) -> ``sim`` (aircraft, operator, lanes,
 monitor, oracles; ``sim.core.rollout`` is the fast path) -> ``env`` (the gymnasium shell) -> ``cli``.
+
+Importing the package registers the gymnasium environment :data:`ENV_ID` by its entry-point string
+(neither the environment module nor JSBSim is imported until ``gymnasium.make``), so
+``gymnasium.make("ast_toolkit/A320LandingCOMMON-v0")`` works after ``import ast_toolkit``, and
+``gymnasium.make("ast_toolkit:ast_toolkit/A320LandingCOMMON-v0")`` works with no import at all.
 """
 
+from gymnasium.envs.registration import register, registry
+
 __version__ = "0.1.0"
+
+#: The gymnasium id of the adversarial landing environment (:class:`ast_toolkit.env.landing.A320LandingEnv`).
+ENV_ID = "ast_toolkit/A320LandingCOMMON-v0"
+
+if ENV_ID not in registry:
+    register(id=ENV_ID, entry_point="ast_toolkit.env.landing:A320LandingEnv")

@@ -1,10 +1,5 @@
-"""Gymnasium environments; importing this package registers them."""
+"""Gymnasium environments (registered when ``ast_toolkit`` is imported, see :data:`ast_toolkit.ENV_ID`)."""
 
-from gymnasium.envs.registration import register, registry
-
-ENV_ID = "ast_toolkit/A320LandingCOMMON-v0"
-
-if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="ast_toolkit.env.landing:A320LandingEnv")
+from ast_toolkit import ENV_ID
 
 __all__ = ["ENV_ID"]
