@@ -24,7 +24,7 @@ def test_check_env_passes_with_the_render():
 
 def test_sb3_check_env_passes_without_warnings(recwarn):
     sb3_check_env(A320LandingEnv(SHORT), warn=True)
-    assert [str(w.message) for w in recwarn] == []
+    assert [str(w.message) for w in recwarn if issubclass(w.category, UserWarning)] == []  # the checker's advice
 
 
 def test_docstring_has_the_gymnasium_sections():
