@@ -3,18 +3,56 @@
 from __future__ import annotations
 
 import inspect
+import math
 import statistics
+import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
+import typer.core
 from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from ast_toolkit.scenario import Scenario, ScenarioError, load_scenario
+from ast_toolkit import __version__
+from ast_toolkit.scenario import DEFAULT_SCENARIO_PATH, Scenario, ScenarioError, load_scenario
+
+
+#: The command-line parser's exceptions (click's, or the copy of click that newer typer vendors).
+_click_errors = sys.modules[typer.BadParameter.__module__]
+_NoArgsIsHelp = getattr(_click_errors, "NoArgsIsHelpError", ())
+
+
+class _Cli(typer.core.TyperGroup):
+    """The root command: a mistake on the command line (bad option, value out of range, missing
+    argument) is one line on stderr, ``error: ...``, and exit code 2, as every other user error."""
+
+    def main(self, args: Any = None, prog_name: str | None = None, complete_var: str | None = None,
+             standalone_mode: bool = True, **extra: Any) -> Any:
+        try:
+            rv = super().main(args=args, prog_name=prog_name, complete_var=complete_var,
+                              standalone_mode=False, **extra)
+        except _NoArgsIsHelp as err:
+            typer.echo(err.ctx.get_help() if err.ctx else str(err))
+            code = err.exit_code
+        except _click_errors.UsageError as err:
+            where = err.ctx.command_path if err.ctx else "ast-toolkit"
+            err_console.print(Text.assemble(("error: ", "bold red"), f"{err.format_message()} (see `{where} --help`)"),
+                              highlight=False)
+            code = 2
+        except _click_errors.Abort:
+            err_console.print("aborted")
+            code = 1
+        else:
+            code = rv if isinstance(rv, int) else 0
+        if standalone_mode:
+            sys.exit(code)
+        return code
+
 
 app = typer.Typer(
+    cls=_Cli,
     help="Adaptive stress testing of a COM/MON fly-by-wire pitch law on a JSBSim A320 landing.",
     no_args_is_help=True,
     add_completion=False,
@@ -22,6 +60,12 @@ app = typer.Typer(
 )
 bench_app = typer.Typer(help="Benchmarks (they print figures; they never fail on a timing).", no_args_is_help=True)
 app.add_typer(bench_app, name="bench")
+scenario_app = typer.Typer(help="Scenario files: write the documented default, check one without flying it.",
+                           no_args_is_help=True)
+app.add_typer(scenario_app, name="scenario")
+
+#: SCENARIO when none is given: the documented default, shipped inside the package.
+_SCENARIO_HELP = f"scenario TOML file (default: the packaged {DEFAULT_SCENARIO_PATH.name})"
 
 console = Console()
 err_console = Console(stderr=True, soft_wrap=True)
@@ -36,21 +80,53 @@ def _fail(message: str) -> None:
     raise typer.Exit(2)
 
 
-def _load(path: Path) -> Scenario:
+def _load(path: Path | None) -> Scenario:
     try:
-        return load_scenario(path)
+        return load_scenario(DEFAULT_SCENARIO_PATH if path is None else path)
     except ScenarioError as err:
         _fail(str(err))
         raise  # unreachable
 
 
-def _parse_value(text: str) -> float | int | str:
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
+def _version(value: bool) -> None:
+    if value:
+        console.print(f"ast-toolkit {__version__}", highlight=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="print the version and exit")] = False,
+) -> None:
+    """Adaptive stress testing of a COM/MON fly-by-wire pitch law on a JSBSim A320 landing."""
+
+
+def _parse_param(item: str, what: str) -> tuple[str, bool | int | float | str | None]:
+    """One ``--param KEY=VALUE``: true/false/none, an integer, a finite number, else a string.
+
+    Raises:
+        UsageError: no ``=``, no key, or a number that is not finite (``inf``, ``nan``).
+    """
+    key, sep, value = item.partition("=")
+    if not sep or not key:
+        raise UsageError(f"--param {item!r}: expected KEY=VALUE ({what})")
+    low = value.strip().lower()
+    if low in ("true", "false"):
+        return key, low == "true"
+    if low == "none":
+        return key, None
+    try:
+        return key, int(value)
+    except ValueError:
+        pass
+    try:
+        number = float(value)
+    except ValueError:
+        return key, value
+    if not math.isfinite(number):
+        raise UsageError(f"--param {key}={value}: must be a finite number")
+    return key, number
 
 
 def _build_attack(kind: str, params: list[str], frame_s: float):
@@ -65,24 +141,24 @@ def _build_attack(kind: str, params: list[str], frame_s: float):
     ]
     if kind != "bounce":
         accepted.append("start_s")
-    kwargs: dict[str, float | int | str] = {}
+    kwargs: dict[str, Any] = {}
     for item in params:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise UsageError(f"--param {item!r}: expected KEY=VALUE")
+        key, parsed = _parse_param(item, "an attack parameter")
         if key not in accepted:
             raise UsageError(f"--param {key!r}: not a parameter of attack {kind!r}; allowed: {', '.join(accepted)}")
-        parsed = _parse_value(value)
-        if isinstance(parsed, str):
-            raise UsageError(f"--param {key}={value!r}: expected a number")
+        if isinstance(parsed, str | bool):
+            raise UsageError(f"--param {item}: expected a number")
         kwargs[key] = parsed
-    return factory(frame_s=frame_s, **kwargs)
+    try:
+        return factory(frame_s=frame_s, **kwargs)
+    except ValueError as err:  # the attack's own checks: finite numbers, counts >= 1, durations > 0
+        raise UsageError(f"--attack {kind} --param {err}") from None
 
 
 @app.command()
 def simulate(
-    scenario: Annotated[Path, typer.Argument(help="scenario TOML file, e.g. scenarios/a320_landing.toml")],
-    seed: Annotated[int, typer.Option(help="episode seed")] = 0,
+    scenario: Annotated[Path | None, typer.Argument(help=_SCENARIO_HELP)] = None,
+    seed: Annotated[int, typer.Option(min=0, help="episode seed (an integer >= 0)")] = 0,
     attack: Annotated[str | None, typer.Option(help="scripted attack: constant, sine, chirp, bangbang, noise, integrator, bounce (default: nominal)")] = None,
     param: Annotated[list[str] | None, typer.Option(help="attack parameter KEY=VALUE, repeatable (e.g. delay=1 amplitude=0.5)")] = None,
 ) -> None:
@@ -91,12 +167,12 @@ def simulate(
     from ast_toolkit.policy import NOMINAL
     from ast_toolkit.sim.core import rollout
 
+    if attack is None and param:
+        _fail("--param needs --attack")
     try:
         policy = NOMINAL if attack is None else _build_attack(attack, param or [], sc.fcc.frame_s)
     except UsageError as err:
         _fail(str(err))
-    if attack is None and param:
-        _fail("--param needs --attack")
     ep = rollout(policy, sc, seed)
 
     table = Table(title=f"{sc.name}: {'nominal' if attack is None else attack} (seed {seed})", show_header=False)
@@ -126,7 +202,7 @@ def simulate(
 
 @bench_app.command("sim")
 def bench_sim_cmd(
-    scenario: Annotated[Path, typer.Argument(help="scenario TOML file")] = Path("scenarios/a320_landing.toml"),
+    scenario: Annotated[Path | None, typer.Argument(help=_SCENARIO_HELP)] = None,
     episodes: Annotated[int, typer.Option(min=1, help="episodes per repeat")] = 2,
     repeats: Annotated[int, typer.Option(min=1, help="side-by-side repeats (medians are reported)")] = 3,
 ) -> None:
@@ -143,14 +219,38 @@ def bench_sim_cmd(
     console.print(f"ratio (median of {repeats}): {b.ratio:.3f}   per repeat: {', '.join(f'{r:.3f}' for r in b.ratios)}")
 
 def _campaign_params(items: list[str]) -> dict[str, object]:
-    out: dict[str, object] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise UsageError(f"--param {item!r}: expected KEY=VALUE (an attacker hyper-parameter)")
-        low = value.lower()
-        out[key] = True if low == "true" else False if low == "false" else None if low == "none" else _parse_value(value)
-    return out
+    return dict(_parse_param(item, "an attacker hyper-parameter") for item in items)
+
+
+#: The command-line flag that sets a scenario key (for error messages in the flag's terms).
+_FLAG_OF = {"campaign.agent": "--agent", "campaign.episodes": "--budget", "campaign.seed": "--seed",
+            "campaign.policy": "--policy", "campaign.workers": "--workers", "campaign.backend": "--backend",
+            "campaign.address": "--address"}
+
+
+def _flag_errors(err: ScenarioError, source: str) -> str:
+    """A refused update, one problem a line, each named by the flag that set it."""
+    lines = []
+    for p in err.problems:
+        flag = _FLAG_OF.get(p.key) or ("--param" if p.key.startswith("campaign.params.") else None)
+        if flag is None:
+            lines.append(f"{source}: {p.text()}")
+        elif flag == "--param":
+            lines.append(f"--param {p.key.removeprefix('campaign.params.')}={p.shown}: {p.what}")
+        else:
+            lines.append(f"{flag} {p.shown}: {p.what} ({p.key})")
+    return "\n".join(lines) or str(err)
+
+
+def _check_out(out: Path) -> None:
+    """A run folder that can be written: a folder or a path that can be created as one."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out}: exists and is not a folder; name a folder for the run")
+    parent = out
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise UsageError(f"--out {out}: cannot be created ({parent} is a file, not a folder)")
 
 
 def _run_campaign(camp, label: str) -> dict:
@@ -205,7 +305,7 @@ def _print_run(info: dict, run_dir: Path) -> None:
 
 @app.command()
 def run(
-    scenario: Annotated[Path | None, typer.Argument(help="scenario TOML file (not with --resume)")] = None,
+    scenario: Annotated[Path | None, typer.Argument(help=_SCENARIO_HELP + "; not with --resume")] = None,
     agent: Annotated[str | None, typer.Option(help="attacker (overrides campaign.agent); see `ast-toolkit agents`")] = None,
     budget: Annotated[int | None, typer.Option(min=0, help="budget in episodes (overrides campaign.episodes)")] = None,
     seed: Annotated[int | None, typer.Option(min=0, help="campaign seed (overrides campaign.seed)")] = None,
@@ -237,12 +337,12 @@ def run(
                 camp = Campaign.resume(resume, updates)
             except CampaignError:
                 raise
-            except ValueError as err:  # a flag's value the scenario rules refuse
+            except ScenarioError as err:  # a flag's value the scenario rules refuse
+                raise UsageError(_flag_errors(err, f"--resume {resume}")) from None
+            except ValueError as err:
                 raise UsageError(f"--resume {resume}: {err}") from None
             _check_address(camp.scenario, address)
         else:
-            if scenario is None:
-                raise UsageError("give a SCENARIO file, or --resume RUN")
             sc = _load(scenario)
             updates = dict(where)
             for key, value in (("agent", agent), ("episodes", budget), ("seed", seed), ("policy", policy)):
@@ -251,14 +351,19 @@ def run(
             if param:
                 updates["campaign.params"] = {**sc.campaign.params, **_campaign_params(param)}
             try:
-                sc = sc.with_updates(updates) if updates else sc
-            except Exception as err:  # a flag's value the scenario rules refuse
-                raise UsageError(f"{scenario}: {err}") from None
+                sc = sc.with_updates(updates, str(scenario or DEFAULT_SCENARIO_PATH)) if updates else sc
+            except ScenarioError as err:  # a flag's value the scenario rules refuse
+                raise UsageError(_flag_errors(err, str(scenario or DEFAULT_SCENARIO_PATH))) from None
             _check_address(sc, address)
             c = sc.campaign
+            run_dir = out or Path("runs") / f"{sc.name}-{c.agent}-seed{c.seed}"
+            _check_out(run_dir)
             # The backend starts before the run folder is written: a cluster out of reach leaves nothing behind.
             evaluator = make_evaluator(sc, c.workers, c.backend, c.address)
-            camp = Campaign.start(sc, out or Path("runs") / f"{sc.name}-{c.agent}-seed{c.seed}", evaluator)
+            try:
+                camp = Campaign.start(sc, run_dir, evaluator)
+            except OSError as err:
+                raise UsageError(f"--out {run_dir}: cannot write the run folder ({err.strerror or err})") from None
     except (UsageError, CampaignError, AgentError, EvaluatorError) as err:
         if evaluator is not None:
             evaluator.close()
@@ -295,7 +400,7 @@ def agents() -> None:
 
 @app.command()
 def compare(
-    scenario: Annotated[Path, typer.Argument(help="scenario TOML file")],
+    scenario: Annotated[Path | None, typer.Argument(help=_SCENARIO_HELP)] = None,
     agents: Annotated[str, typer.Option(help="comma-separated attackers, e.g. random,cem,cmaes,fd,ars")] = "random,cem,cmaes,fd,ars",
     seeds: Annotated[int, typer.Option(min=1, help="campaign seeds per attacker (0 .. N-1)")] = 5,
     budget: Annotated[int, typer.Option(min=1, help="episodes per campaign")] = 200,
@@ -313,8 +418,8 @@ def compare(
     if policy is not None:
         try:
             sc = sc.with_updates({"campaign.policy": policy})
-        except Exception:
-            _fail(f"--policy {policy!r}: allowed: mlp, linear, fourier, tone")
+        except ScenarioError as err:
+            _fail(_flag_errors(err, "--policy"))
     load_all()
     names = [a.strip() for a in agents.split(",") if a.strip()]
     unknown = [a for a in names if a not in AGENTS]
@@ -345,7 +450,7 @@ def compare(
 
 @bench_app.command("workers")
 def bench_workers_cmd(
-    scenario: Annotated[Path, typer.Argument(help="scenario TOML file")] = Path("scenarios/a320_landing.toml"),
+    scenario: Annotated[Path | None, typer.Argument(help=_SCENARIO_HELP)] = None,
     episodes: Annotated[int, typer.Option(min=2, help="rollouts per measurement")] = 8,
     repeats: Annotated[int, typer.Option(min=1, help="alternating repeats (medians are reported)")] = 3,
 ) -> None:
@@ -449,7 +554,7 @@ def view(
 
 @bench_app.command("trace")
 def bench_trace_cmd(
-    scenario: Annotated[Path, typer.Argument(help="scenario TOML file")] = Path("scenarios/a320_landing.toml"),
+    scenario: Annotated[Path | None, typer.Argument(help=_SCENARIO_HELP)] = None,
     attack: Annotated[str, typer.Option(help="scripted attack that flies the episode (bounce: a whole landing with events)")] = "bounce",
     repeats: Annotated[int, typer.Option(min=1, help="repeats (medians are reported)")] = 3,
 ) -> None:
@@ -488,7 +593,7 @@ def report(
     console.print(f"summary: {page.parent / 'summary.md'}")
 @bench_app.command("ray")
 def bench_ray_cmd(
-    scenario: Annotated[Path, typer.Argument(help="scenario TOML file")] = Path("scenarios/a320_landing.toml"),
+    scenario: Annotated[Path | None, typer.Argument(help=_SCENARIO_HELP)] = None,
     episodes: Annotated[int, typer.Option(min=1, help="rollouts per measurement")] = 16,
     repeats: Annotated[int, typer.Option(min=1, help="alternating repeats (medians are reported)")] = 3,
     workers: Annotated[int, typer.Option(min=1, help="worker processes, and Ray actors")] = 2,
@@ -538,6 +643,54 @@ def bench_sac_pendulum_cmd(
     console.print(f"evaluation ({eval_episodes} episodes, mean action): mean {statistics.mean(res.eval_returns):.1f}, "
                   f"median {statistics.median(res.eval_returns):.1f}, min {min(res.eval_returns):.1f}  "
                   f"(solved above -300)")
+
+
+@scenario_app.command("init")
+def scenario_init(
+    files: Annotated[list[Path], typer.Argument(help="scenario file(s) to write, e.g. my_scenario.toml")],
+    force: Annotated[bool, typer.Option(help="overwrite a file that exists")] = False,
+) -> None:
+    """Write the documented default scenario: every key with its meaning, unit, range and default.
+
+    The text is generated from the scenario models (ast_toolkit/scenario.py), so it is also how the
+    repository's scenarios/a320_landing.toml and the packaged copy are regenerated after a key
+    changes: ast-toolkit scenario init --force scenarios/a320_landing.toml ast_toolkit/data/a320_landing.toml
+    """
+    from ast_toolkit.fileio import atomic_write_text
+    from ast_toolkit.scenario import default_scenario_toml
+
+    for path in files:
+        if path.exists() and not force:
+            _fail(f"{path}: exists already; --force overwrites it")
+        if path.is_dir():
+            _fail(f"{path}: is a folder; name the scenario file to write")
+        if not path.parent.is_dir():
+            _fail(f"{path}: cannot be written ({path.parent} is not a folder)")
+    text = default_scenario_toml()
+    for path in files:
+        try:
+            atomic_write_text(path, text)
+        except OSError as err:
+            _fail(f"{path}: cannot be written ({err.strerror or err})")
+        console.print(f"written: {path}", highlight=False, soft_wrap=True)
+
+
+@scenario_app.command("check")
+def scenario_check(
+    file: Annotated[Path, typer.Argument(help="scenario TOML file to validate")],
+) -> None:
+    """Validate a scenario file without flying it: exit 0 with one OK line, or 2 with the error."""
+    sc = _load(file)
+    console.print(f"{file}: OK (scenario {sc.name!r}, {sum(1 for _ in _keys(sc.to_dict()))} keys resolved)",
+                  highlight=False, soft_wrap=True)
+
+
+def _keys(data: dict[str, Any]):
+    for value in data.values():
+        if isinstance(value, dict) and value:
+            yield from _keys(value)
+        else:
+            yield value
 
 
 def main() -> None:

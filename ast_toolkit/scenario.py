@@ -1,116 +1,246 @@
 """Scenario files: TOML in, a validated and frozen :class:`Scenario` out.
 
-A scenario is data. It is parsed with :mod:`tomllib` and validated by pydantic models that forbid
-unknown keys, check types and ranges, and know the aircraft this toolkit has calibrated. Nothing in
-a scenario file is ever evaluated as code. A bad file raises :class:`ScenarioError`, one message that
-names the file, the key, the bad value and what is allowed; the CLI turns it into exit code 2.
+A scenario is data. It is parsed with :mod:`tomllib` and validated by pydantic models in strict mode
+that forbid unknown keys, check types (no number from a string or a boolean, no boolean from a
+number), take finite numbers only, refuse control characters in strings, check ranges and know the
+aircraft this toolkit has calibrated. Nothing in a scenario file is ever evaluated as code. A bad
+file raises :class:`ScenarioError`: its first line names the file, the key, the bad value and what
+is allowed (both bounds of a range, both keys of a rule between two keys); further problems follow,
+one a line. The CLI turns it into exit code 2.
 
-Every key, its unit and its default is documented on the field below (``description=``) and in
-``scenarios/a320_landing.toml``.
+The models below are the one source of truth for every key: its meaning and unit (``description``),
+its range (the field's constraints) and its default. :func:`default_scenario_toml` writes them as the
+documented default scenario (``ast-toolkit scenario init``), which is what ``scenarios/a320_landing.toml``
+and the packaged copy :data:`DEFAULT_SCENARIO_PATH` hold.
 """
 
 from __future__ import annotations
 
 import copy
 import json
+import math
+import reprlib
+import textwrap
 import tomllib
+import types
+import typing
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
+import annotated_types
 import tomli_w
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    create_model,
+    field_validator,
+    model_validator,
+)
 from pydantic.fields import FieldInfo
+from pydantic_core import PydanticCustomError
 
 #: Aircraft whose approach configuration, trim and calibration this toolkit knows.
 KNOWN_AIRCRAFT = ("A320",)
 
+#: The documented default scenario, shipped inside the package (``ast-toolkit run`` without a
+#: SCENARIO flies it). ``scenarios/a320_landing.toml`` of the repository holds the same text.
+DEFAULT_SCENARIO_PATH = Path(__file__).resolve().parent / "data" / "a320_landing.toml"
+
+#: The name and description the documented default scenario file gives (an empty scenario keeps
+#: the model defaults, ``"scenario"`` and ``""``; everything else is the same).
+DEFAULT_NAME = "a320_landing"
+DEFAULT_DESCRIPTION = (
+    "A320 final approach on a 3 deg glide path in landing configuration (full flaps, gear down): "
+    "flare, touchdown and ground roll, with identical COM and MON lanes."
+)
+
+#: A scenario name is used in folder names (``runs/<name>-<agent>-seed<N>``): a slug, never a path.
+SLUG_PATTERN = r"^[A-Za-z0-9_-][A-Za-z0-9._-]*$"
+_SLUG_TEXT = "a name of letters, digits, '-', '_' and '.', not starting with '.' (no '/')"
+
+#: How deep ``[campaign.params]`` values may nest (tables in arrays in tables ...).
+MAX_PARAMS_DEPTH = 16
+
+_SHOW = reprlib.Repr()
+_SHOW.maxstring = 60
+_SHOW.maxother = 60
+_SHOW.maxlevel = 3
+
 
 class ScenarioError(ValueError):
-    """A scenario file that cannot be used; the message says where and why."""
+    """A scenario file that cannot be used; the message says where and why.
+
+    Attributes:
+        problems: each problem found, in order: the dotted key (or keys), the value as shown, and
+            what is allowed.
+    """
+
+    def __init__(self, message: str, problems: list[Problem] | None = None):
+        super().__init__(message)
+        self.problems: list[Problem] = problems or []
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One bad key of a scenario: ``key`` (dotted, or two keys joined by `` and ``), ``shown`` (the
+    value as the message shows it, or ``""``) and ``what`` (what is wrong, what is allowed)."""
+
+    key: str
+    shown: str
+    what: str
+
+    def text(self) -> str:
+        """``key 'k': value v: what`` (the form every line of a :class:`ScenarioError` takes)."""
+        if " and " in self.key:
+            return f"keys {self.key}: {self.what}"
+        value = f": value {self.shown}" if self.shown else ""
+        return f"key '{self.key}'{value}: {self.what}"
+
+
+def _control_free(text: str, allowed: str = "") -> None:
+    for ch in text:
+        if (ord(ch) < 0x20 or ord(ch) == 0x7F) and ch not in allowed:
+            raise PydanticCustomError(
+                "control_character", f"must not hold control characters (found U+{ord(ch):04X})"
+            )
+
+
+def _check_params(value: Any, path: tuple[str, ...] = ()) -> None:
+    """Finite numbers, strings without control characters, at most MAX_PARAMS_DEPTH levels (iterative)."""
+    stack: list[tuple[Any, tuple[str, ...]]] = [(value, path)]
+    while stack:
+        node, where = stack.pop()
+        if len(where) > MAX_PARAMS_DEPTH:
+            raise PydanticCustomError("params_value", "nested more than {depth} levels deep",
+                                      {"depth": MAX_PARAMS_DEPTH, "path": where[:MAX_PARAMS_DEPTH]})
+        if isinstance(node, dict):
+            stack.extend((v, (*where, str(k))) for k, v in node.items())
+        elif isinstance(node, list):
+            stack.extend((v, (*where, str(i))) for i, v in enumerate(node))
+        elif isinstance(node, float) and not math.isfinite(node):
+            raise PydanticCustomError("params_value", "must be a finite number", {"path": where, "value": node})
+        elif isinstance(node, str):
+            try:
+                _control_free(node)
+            except PydanticCustomError as err:
+                raise PydanticCustomError("params_value", err.message(), {"path": where, "value": node}) from None
+
+
+def _field(default: Any = ..., description: str = "", *, note: str | None = None, example: Any = None,
+           shape: str | None = None, **constraints: Any) -> Any:
+    """A field with its documentation: ``description`` (meaning and unit), ``note`` (what follows
+    the allowed values in the documented file), ``example`` (shown commented out when the
+    default is None) and ``shape`` (what a string with a pattern looks like, for error messages)."""
+    extra = {k: v for k, v in (("note", note), ("example", example), ("shape", shape)) if v is not None}
+    kwargs: dict[str, Any] = {"description": description, **constraints}
+    if extra:
+        kwargs["json_schema_extra"] = extra
+    if callable(default) and isinstance(default, type):
+        return Field(default_factory=default, **kwargs)
+    return Field(default, **kwargs)
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+    @field_validator("*", mode="after")
+    @classmethod
+    def _clean_strings(cls, value: Any, info: ValidationInfo) -> Any:
+        if isinstance(value, str):
+            _control_free(value, allowed="\t\n" if info.field_name == "description" else "")
+        return value
+
+
+def _cross_key(rule: str, *keys: tuple[str, Any]) -> PydanticCustomError:
+    """An error between keys: ``rule`` with ``{0}``, ``{1}`` for the keys' full names (relative
+    names in ``keys``, completed with the section's location when the message is written)."""
+    return PydanticCustomError("cross_key", "{rule}", {"rule": rule, "keys": keys})
 
 
 class AircraftConfig(_Section):
     """The aircraft, its configuration and the approach it starts on."""
 
-    model: Literal["A320"] = Field("A320", description="JSBSim aircraft model name")
-    h_agl_ft: float = Field(1000.0, ge=200.0, le=3000.0, description="start height above ground, ft")
-    vc_kts: float = Field(155.0, ge=130.0, le=180.0, description="approach calibrated airspeed, kt")
-    glide_path_deg: float = Field(3.0, ge=2.0, le=4.5, description="glide-path angle, deg")
-    fuel_per_tank_lbs: float = Field(
-        2000.0, ge=1000.0, le=20000.0, description="fuel in each of the two wing tanks, lb"
-    )
-    integration_hz: int = Field(
-        1000, ge=200, le=4000, description="JSBSim integration rate, Hz (a multiple of the frame rate)"
-    )
-    ground_spoiler_delay_s: float = Field(
-        0.6, ge=0.0, le=5.0,
-        description="main gears on the ground this long, without a break, before the ground spoilers extend, s",
-    )
-    ground_spoiler_contact_fraction: float = Field(
-        0.1, ge=0.0, le=1.0,
-        description="share of the ground-spoiler travel extended at the first main-gear contact",
-    )
+    model: Literal["A320"] = _field(
+        "A320", "JSBSim aircraft model name.",
+        note="(The only aircraft whose trim and calibration the toolkit knows.)")
+    h_agl_ft: float = _field(1000.0, "Start height above ground, ft.", ge=200.0, le=3000.0)
+    vc_kts: float = _field(155.0, "Approach calibrated airspeed, kt.", ge=130.0, le=180.0)
+    glide_path_deg: float = _field(3.0, "Glide-path angle, deg (flown descending).", ge=2.0, le=4.5)
+    fuel_per_tank_lbs: float = _field(2000.0, "Fuel in each of the two wing tanks, lb.", ge=1000.0, le=20000.0)
+    integration_hz: int = _field(
+        1000, "JSBSim integration rate, Hz (a multiple of the frame rate).", ge=200, le=4000,
+        note="And integration_hz * fcc.frame_s must be a whole number of integration steps per frame.")
+    ground_spoiler_delay_s: float = _field(
+        0.6, "Main gears on the ground this long, without a break, before the ground spoilers extend "
+        "(the spoiler computers' own confirmation of touchdown), s.", ge=0.0, le=5.0,
+        note="A bounce that leaves the ground sooner keeps the wings' lift.")
+    ground_spoiler_contact_fraction: float = _field(
+        0.1, "Share of the ground-spoiler travel extended at once at the first main-gear contact "
+        "(partial lift dump), before the delay above confirms the touchdown.", ge=0.0, le=1.0)
 
 
 class DispersionConfig(_Section):
-    """Per-episode random perturbation of the initial approach state, drawn from the seed."""
+    """Per-episode random perturbation of the initial approach state, drawn from the episode seed
+    (normal distributions; 0 = no dispersion)."""
 
-    h_sd_ft: float = Field(0.0, ge=0.0, le=100.0, description="std of the start height, ft")
-    vc_sd_kts: float = Field(0.0, ge=0.0, le=5.0, description="std of the start airspeed, kt")
+    h_sd_ft: float = _field(0.0, "Standard deviation of the start height, ft.", ge=0.0, le=100.0)
+    vc_sd_kts: float = _field(0.0, "Standard deviation of the start airspeed, kt.", ge=0.0, le=5.0)
 
 
 class OperatorConfig(_Section):
-    """The nominal pilot / autopilot: glide path, flare, touchdown, derotation."""
+    """The nominal pilot / autopilot and autothrust: glide path, flare, touchdown, derotation."""
 
-    glide_gain_fps_per_ft: float = Field(0.1, ge=0.0, le=1.0, description="glide-path height error to vertical-speed target, (ft/s)/ft")
-    hdot_gain: float = Field(0.8, ge=0.0, le=5.0, description="vertical-speed error to pitch target, deg/(ft/s)")
-    hdot_int_gain: float = Field(0.06, ge=0.0, le=2.0, description="integral of vertical-speed error to pitch target, deg/ft")
-    pitch_gain_per_s: float = Field(1.5, ge=0.0, le=5.0, description="pitch error to pitch-rate command, (deg/s)/deg")
-    max_pitch_rate_dps: float = Field(3.0, gt=0.0, le=10.0, description="operator pitch-rate command limit, deg/s")
-    flare_ra_ft: float = Field(50.0, ge=10.0, le=150.0, description="radio altitude where the flare starts, ft")
-    flare_tau_s: float = Field(3.0, gt=0.0, le=20.0, description="flare exponential time constant, s")
-    flare_lead_s: float = Field(0.5, ge=0.0, le=5.0, description="the flare law acts on the radio altitude predicted this far ahead, s")
-    touchdown_sink_fps: float = Field(1.5, ge=0.0, le=8.0, description="sink rate aimed for at touchdown, ft/s")
-    retard_ra_ft: float = Field(20.0, ge=0.0, le=100.0, description="radio altitude where thrust goes to idle, ft")
-    derotation_rate_dps: float = Field(2.0, gt=0.0, le=5.0, description="nose-lowering rate after main-gear touchdown, deg/s")
-    speed_gain: float = Field(0.05, ge=0.0, le=1.0, description="autothrust proportional gain, 1/kt")
-    speed_int_gain: float = Field(0.01, ge=0.0, le=1.0, description="autothrust integral gain, 1/(kt s)")
+    glide_gain_fps_per_ft: float = _field(0.1, "Glide-path height error to vertical-speed target, (ft/s)/ft.", ge=0.0, le=1.0)
+    hdot_gain: float = _field(0.8, "Vertical-speed error to pitch target, deg/(ft/s).", ge=0.0, le=5.0)
+    hdot_int_gain: float = _field(0.06, "Integral of vertical-speed error to pitch target, deg/ft.", ge=0.0, le=2.0)
+    pitch_gain_per_s: float = _field(1.5, "Pitch error to pitch-rate command, (deg/s)/deg.", ge=0.0, le=5.0)
+    max_pitch_rate_dps: float = _field(3.0, "Operator pitch-rate command limit, deg/s.", gt=0.0, le=10.0)
+    flare_ra_ft: float = _field(50.0, "Radio altitude where the operator's flare starts, ft.", ge=10.0, le=150.0)
+    flare_tau_s: float = _field(3.0, "Flare exponential time constant, s.", gt=0.0, le=20.0)
+    flare_lead_s: float = _field(0.5, "The flare law acts on the radio altitude predicted this far ahead, s.", ge=0.0, le=5.0)
+    touchdown_sink_fps: float = _field(1.5, "Sink rate aimed for at touchdown, ft/s.", ge=0.0, le=8.0)
+    retard_ra_ft: float = _field(20.0, "Radio altitude where thrust goes to idle, ft.", ge=0.0, le=100.0)
+    derotation_rate_dps: float = _field(2.0, "Nose-lowering rate after main-gear touchdown, deg/s.", gt=0.0, le=5.0)
+    speed_gain: float = _field(0.05, "Autothrust proportional gain, 1/kt.", ge=0.0, le=1.0)
+    speed_int_gain: float = _field(0.01, "Autothrust integral gain, 1/(kt s).", ge=0.0, le=1.0)
 
 
 class LaneParams(_Section):
-    """One lane of the pitch-rate law (both lanes unless overridden in ``[fcc.com]``/``[fcc.mon]``).
+    """One lane of the pitch-rate law, used by both COM and MON unless overridden below.
+    Elevator orders are in degrees, JSBSim sign (positive = trailing edge down = nose down)."""
 
-    Elevator orders are in degrees, JSBSim sign (positive = trailing edge down = nose down).
-    """
-
-    kff: float = Field(0.8, ge=0.0, le=10.0, description="feed-forward gain on the pitch-rate set-point, deg/(deg/s)")
-    kp: float = Field(1.5, ge=0.0, le=10.0, description="proportional gain on pitch-rate error, deg/(deg/s)")
-    ki: float = Field(1.5, ge=0.0, le=10.0, description="integral gain on pitch-rate error, deg/deg")
-    ki_flare: float = Field(0.4, ge=0.0, le=10.0, description="integral gain in FLARE mode, deg/deg")
-    integrator_min_deg: float = Field(-25.0, ge=-40.0, le=0.0, description="integrator lower limit, deg of nose-up order")
-    integrator_max_deg: float = Field(30.0, ge=0.0, le=40.0, description="integrator upper limit, deg of nose-up order")
-    order_min_deg: float = Field(-25.0, ge=-30.0, le=0.0, description="elevator order lower limit (nose up), deg")
-    order_max_deg: float = Field(25.0, ge=0.0, le=35.0, description="elevator order upper limit (nose down), deg")
-    rate_limit_dps: float = Field(2000.0, gt=0.0, le=10000.0, description="elevator order rate limit, deg/s")
-    flare_ra_ft: float = Field(50.0, ge=0.0, le=200.0, description="FLIGHT to FLARE below this radio altitude, ft")
-    flare_exit_ra_ft: float = Field(100.0, ge=0.0, le=400.0, description="FLARE back to FLIGHT above this radio altitude, ft")
-    flare_bias_deg: float = Field(2.0, ge=0.0, le=10.0, description="nose-down order added progressively in FLARE, deg")
-    flare_bias_ramp_s: float = Field(8.0, gt=0.0, le=30.0, description="time to reach the full flare bias, s")
-    wow_compression_ft: float = Field(0.01, ge=0.0, le=1.0, description="main-strut compression read as weight on wheels, ft")
-    ground_debounce_frames: int = Field(50, ge=1, le=500, description="frames of weight on wheels to enter GROUND")
-    air_debounce_frames: int = Field(10, ge=1, le=500, description="frames without weight on wheels to leave GROUND")
-    ground_washout_s: float = Field(0.2, gt=0.0, le=30.0, description="time constant of the integrator and bias washout in GROUND, s")
+    kff: float = _field(0.8, "Feed-forward gain on the pitch-rate set-point, deg/(deg/s).", ge=0.0, le=10.0)
+    kp: float = _field(1.5, "Proportional gain on pitch-rate error, deg/(deg/s).", ge=0.0, le=10.0)
+    ki: float = _field(1.5, "Integral gain on pitch-rate error, deg/deg.", ge=0.0, le=10.0)
+    ki_flare: float = _field(0.4, "Integral gain in FLARE mode, deg/deg.", ge=0.0, le=10.0)
+    integrator_min_deg: float = _field(-25.0, "Integrator lower limit, deg of nose-up order.", ge=-40.0, le=0.0)
+    integrator_max_deg: float = _field(30.0, "Integrator upper limit, deg of nose-up order.", ge=0.0, le=40.0)
+    order_min_deg: float = _field(-25.0, "Elevator order lower limit (nose up), deg.", ge=-30.0, le=0.0)
+    order_max_deg: float = _field(25.0, "Elevator order upper limit (nose down), deg.", ge=0.0, le=35.0)
+    rate_limit_dps: float = _field(2000.0, "Elevator order rate limit, deg/s.", gt=0.0, le=10000.0)
+    flare_ra_ft: float = _field(50.0, "FLIGHT to FLARE below this radio altitude, ft.", ge=0.0, le=200.0)
+    flare_exit_ra_ft: float = _field(100.0, "FLARE back to FLIGHT above this radio altitude, ft.", ge=0.0, le=400.0,
+                                     note="And >= flare_ra_ft.")
+    flare_bias_deg: float = _field(2.0, "Nose-down order added progressively in FLARE, deg.", ge=0.0, le=10.0)
+    flare_bias_ramp_s: float = _field(8.0, "Time to reach the full flare bias, s.", gt=0.0, le=30.0)
+    wow_compression_ft: float = _field(0.01, "Main-strut compression read as weight on wheels, ft.", ge=0.0, le=1.0)
+    ground_debounce_frames: int = _field(
+        50, "Frames of weight on wheels to enter GROUND.", ge=1, le=500,
+        note="A ground contact about this long (a bounce) can be counted to the end by one lane and not by the other.")
+    air_debounce_frames: int = _field(10, "Frames without weight on wheels to leave GROUND.", ge=1, le=500)
+    ground_washout_s: float = _field(
+        0.2, "Time constant of the integrator and bias washout in GROUND (the ground law is close to a "
+        "direct law), s.", gt=0.0, le=30.0)
 
     @model_validator(mode="after")
     def _ordered(self) -> LaneParams:
         if self.flare_exit_ra_ft < self.flare_ra_ft:
-            raise ValueError(
-                f"flare_exit_ra_ft ({self.flare_exit_ra_ft}) must be >= flare_ra_ft ({self.flare_ra_ft})"
-            )
+            raise _cross_key("{1} must be >= {0}", ("flare_ra_ft", self.flare_ra_ft),
+                             ("flare_exit_ra_ft", self.flare_exit_ra_ft))
         return self
 
 
@@ -131,20 +261,37 @@ LaneOverride = create_model(
 
 
 class FccConfig(_Section):
-    """The flight-control computer: frame, COM/MON skew, and the lanes' law."""
+    """The flight-control computer: lane frame, COM/MON skew, and the lanes' pitch-rate law."""
 
-    frame_s: float = Field(0.01, ge=0.005, le=0.05, description="lane frame period, s")
-    max_delay_s: float = Field(0.005, ge=0.0, le=0.05, description="largest MON sampling delay after COM, s (action 1 maps onto [0, max])")
-    lane: LaneParams = Field(default_factory=LaneParams)
-    com: LaneOverride = Field(default_factory=LaneOverride)  # type: ignore[valid-type]
-    mon: LaneOverride = Field(default_factory=LaneOverride)  # type: ignore[valid-type]
+    frame_s: float = _field(0.01, "Lane frame period, s.", ge=0.005, le=0.05,
+                            note="And aircraft.integration_hz * frame_s must be a whole number.")
+    max_delay_s: float = _field(
+        0.005, "Largest MON sampling delay after COM, s (delay action -1 maps to 0, +1 to this value).",
+        ge=0.0, le=0.05, note="And at most frame_s.")
+    lane: LaneParams = _field(LaneParams, "")
+    com: LaneOverride = _field(  # type: ignore[valid-type]
+        LaneOverride,
+        "Per-lane overrides, for dissimilar lanes: any key of [fcc.lane], with the same unit and range, "
+        "applied to that lane only on top of [fcc.lane]. Empty by default: both lanes run the same law. "
+        "The merged lane is validated as a whole (e.g. flare_exit_ra_ft >= flare_ra_ft).",
+        example={"kp": 1.6})
+    mon: LaneOverride = _field(  # type: ignore[valid-type]
+        LaneOverride, "The MON lane's overrides, as [fcc.com] for COM.",
+        example={"kp": 1.6, "ground_debounce_frames": 12})
 
     @model_validator(mode="after")
     def _delay_within_frame(self) -> FccConfig:
         if self.max_delay_s > self.frame_s + 1e-12:
-            raise ValueError(f"max_delay_s ({self.max_delay_s}) must be <= frame_s ({self.frame_s})")
+            raise _cross_key("{0} must be <= {1}", ("max_delay_s", self.max_delay_s), ("frame_s", self.frame_s))
         for name in ("com", "mon"):
-            self.lane_params(name)  # validates the merged lane
+            try:
+                self.lane_params(name)  # validates the merged lane
+            except ValidationError as err:
+                first = err.errors()[0]
+                ctx = first.get("ctx", {})
+                if first["type"] != "cross_key":
+                    raise
+                raise _cross_key(ctx["rule"], *((f"{name}.{k}", v) for k, v in ctx["keys"])) from None
         return self
 
     def lane_params(self, lane: Literal["com", "mon"]) -> LaneParams:
@@ -154,104 +301,146 @@ class FccConfig(_Section):
 
 
 class MonitorConfig(_Section):
-    """The COM/MON comparison monitor."""
+    """The COM/MON comparison monitor on d = |order_COM - order_MON|, the two lanes' elevator orders."""
 
-    threshold_deg: float = Field(4.0, gt=0.0, le=30.0, description="discrepancy threshold on |dq_COM - dq_MON|, deg")
-    confirm_frames: int = Field(5, ge=1, le=1000, description="consecutive frames above threshold to trip")
-    on_trip: Literal["stop", "continue"] = Field("stop", description="after a (latched) trip: end the episode, or fly on with COM alone")
+    threshold_deg: float = _field(4.0, "Discrepancy threshold on d, deg.", gt=0.0, le=30.0)
+    confirm_frames: int = _field(5, "Consecutive frames with d above the threshold to trip (the trip is latched).",
+                                 ge=1, le=1000)
+    on_trip: Literal["stop", "continue"] = _field(
+        "stop", 'After a trip: "stop" ends the episode, "continue" flies on with COM alone.')
 
 
 class OraclesConfig(_Section):
     """Limits of the failure oracles."""
 
-    hard_landing_fps: float = Field(10.0, gt=0.0, le=30.0, description="sink rate at main-gear touchdown above which a landing is hard, ft/s")
-    tail_strike_pitch_deg: float = Field(11.5, gt=0.0, le=20.0, description="pitch attitude on the ground above which the tail strikes, deg")
-    pitch_min_deg: float = Field(-20.0, ge=-90.0, le=0.0, description="loss of control below this pitch attitude, deg")
-    pitch_max_deg: float = Field(30.0, ge=0.0, le=90.0, description="loss of control above this pitch attitude, deg")
-    nz_min_g: float = Field(-1.0, ge=-5.0, le=1.0, description="loss of control below this load factor, g")
-    nz_max_g: float = Field(2.5, ge=1.0, le=6.0, description="loss of control above this load factor, g")
-    alpha_max_deg: float = Field(16.0, gt=0.0, le=30.0, description="loss of control (stall) above this angle of attack, deg")
-    bounce_min_airborne_s: float = Field(0.05, ge=0.0, le=2.0, description="main gears off the ground this long after touchdown count as a bounce, s")
+    hard_landing_fps: float = _field(10.0, "Sink rate at main-gear touchdown above which a landing is hard, ft/s.",
+                                     gt=0.0, le=30.0)
+    tail_strike_pitch_deg: float = _field(11.5, "Pitch attitude on the ground above which the tail strikes, deg.",
+                                          gt=0.0, le=20.0)
+    pitch_min_deg: float = _field(-20.0, "Loss of control below this pitch attitude (airborne), deg.", ge=-90.0, le=0.0)
+    pitch_max_deg: float = _field(30.0, "Loss of control above this pitch attitude (airborne), deg.", ge=0.0, le=90.0)
+    nz_min_g: float = _field(-1.0, "Loss of control below this load factor (airborne), g.", ge=-5.0, le=1.0)
+    nz_max_g: float = _field(2.5, "Loss of control above this load factor (airborne), g.", ge=1.0, le=6.0)
+    alpha_max_deg: float = _field(16.0, "Loss of control (stall) above this angle of attack (airborne), deg.",
+                                  gt=0.0, le=30.0)
+    bounce_min_airborne_s: float = _field(
+        0.05, "Main gears off the ground this long after touchdown count as a bounce, s.", ge=0.0, le=2.0)
 
 
 class AdversaryConfig(_Section):
-    """How the adversary's action enters the system."""
+    """How the adversary's action (u, delay) in [-1, 1]^2 enters the system."""
 
-    u_max_dps: float = Field(3.0, gt=0.0, le=20.0, description="pitch-rate set-point for action u = 1, deg/s")
-    mode: Literal["add", "replace"] = Field("add", description="u is added to the operator's set-point, or replaces it")
+    u_max_dps: float = _field(3.0, "Pitch-rate set-point for action u = 1, deg/s (u = -1 gives minus this).",
+                              gt=0.0, le=20.0)
+    mode: Literal["add", "replace"] = _field(
+        "add", '"add": u is added to the operator\'s set-point; "replace": u replaces it.')
 
 
 class EpisodeConfig(_Section):
-    """When an episode ends."""
+    """When an episode ends (besides a monitor trip with on_trip = "stop", loss of control or a
+    simulation fault)."""
 
-    max_time_s: float = Field(90.0, gt=0.0, le=600.0, description="hard limit on simulated time, s")
-    rollout_s: float = Field(5.0, ge=0.0, le=60.0, description="ground roll after main-gear touchdown before the episode ends, s")
+    max_time_s: float = _field(90.0, "Hard limit on simulated time, s.", gt=0.0, le=600.0)
+    rollout_s: float = _field(5.0, "Ground roll after main-gear touchdown before the episode ends, s.", ge=0.0, le=60.0)
 
 
 class CampaignConfig(_Section):
-    """A search campaign: which attacker, over which policies, for how long (``ast-toolkit run``)."""
+    """A search campaign (`ast-toolkit run`): the attacker, its candidates and its budget. The command
+    line's --agent, --budget, --seed, --workers, --backend and --address override the keys of the
+    same meaning."""
 
-    agent: str = Field("cmaes", min_length=1, max_length=50, description="attacker name (see `ast-toolkit agents`)")
-    policy: Literal["mlp", "linear", "fourier", "tone"] | None = Field(
-        None, description="candidate parameterisation; None = the attacker's own default"
-    )
-    hidden: int = Field(16, ge=1, le=256,
-                        description="hidden units of the mlp policy, and of each of the two layers of the SAC actor")
-    harmonics: int = Field(4, ge=1, le=32, description="frequencies of the fourier policy")
-    episodes: int = Field(400, ge=0, le=10_000_000, description="budget in episodes (0 = no limit)")
-    sim_seconds: float = Field(0.0, ge=0.0, description="budget in simulated seconds (0 = no limit)")
-    objective: Literal["sustained_d", "return", "max_d", "trip"] = Field(
-        "sustained_d", description="the fitness attackers maximise (see ast_toolkit.campaign.OBJECTIVES)"
-    )
-    seed: int = Field(0, ge=0, le=2**31 - 1, description="campaign seed: the attacker's and every episode's")
-    workers: int = Field(0, ge=0, le=512, description="rollout worker processes (0 = one per core)")
-    backend: Literal["process", "serial", "ray"] = Field(
-        "process", description="where rollouts fly: worker processes, this process, or Ray actors"
-    )
-    address: str | None = Field(
-        None, pattern=r"^(auto|\[[0-9A-Fa-f:.]+\]:\d{1,5}|[A-Za-z0-9._-]+:\d{1,5})$",
-        description="the Ray cluster to join, HOST:PORT or auto (backend ray); None = a local Ray instance",
-    )
-    traces_per_generation: int = Field(
-        1, ge=0, le=1000, description="best episodes of each generation saved as traces"
-    )
-    trace_records_only: bool = Field(
-        True, description="save a generation's best only when it beats every earlier episode (a new record)"
-    )
-    failure_traces: Literal["distinct", "all"] = Field(
-        "distinct", description="save every failing episode, or only the first of each kind"
-    )
-    max_failure_traces: int = Field(
-        50, ge=0, le=100_000, description="failing episodes saved as traces, at most (the first ones)"
-    )
-    params: dict[str, Any] = Field(
-        default_factory=dict, description="the attacker's hyper-parameters, checked by the attacker"
-    )
+    agent: str = _field(
+        "cmaes", "Attacker name: one of those `ast-toolkit agents` lists (random, grid, cem, cmaes, fd, ars, es, "
+        "curiosity_es, ns_es, map_elites, cma_me, sac, ramp_kl, ramp_w, leads).",
+        min_length=1, max_length=50, pattern=SLUG_PATTERN)
+    policy: Literal["mlp", "linear", "fourier", "tone"] | None = _field(
+        None, 'Candidate policies: "mlp" (closed loop, 322 weights with hidden = 16), "linear" (closed loop, '
+        '36 weights), "fourier" (open-loop signal of time, 2 (1 + 2 harmonics) coefficients) or "tone" '
+        "(amplitude, frequency, delay). Leave out for the attacker's own default.", example="mlp")
+    hidden: int = _field(16, "Hidden units of the mlp policy, and of each of the two layers of the SAC actor.",
+                         ge=1, le=256)
+    harmonics: int = _field(4, "Frequencies of the fourier policy (log-spaced, 0.2 to 45 Hz).", ge=1, le=32)
+    episodes: int = _field(400, "Budget in episodes; 0 = no limit (then sim_seconds must be set).",
+                           ge=0, le=10_000_000)
+    sim_seconds: float = _field(0.0, "Budget in simulated seconds; 0 = no limit.", ge=0.0,
+                                note="The campaign stops at the first generation that reaches either budget.")
+    objective: Literal["sustained_d", "return", "max_d", "trip"] = _field(
+        "sustained_d", 'The fitness the attacker maximises. "sustained_d": the largest d held for '
+        "monitor.confirm_frames consecutive frames (the monitor trips exactly when it exceeds "
+        'monitor.threshold_deg); "return": the sum of d over the episode (the seeds\' extrinsic return); '
+        '"max_d": the largest d of one frame; "trip": 1 when the monitor tripped, else 0 (a sparse reward: '
+        "no hint until a failure is found).")
+    seed: int = _field(0, "Campaign seed: the attacker's generator and every episode's seed derive from it.",
+                       ge=0, le=2**31 - 1)
+    workers: int = _field(0, 'Rollout worker processes (Ray actors with backend = "ray"); 0 = one per core '
+                          "(one per CPU of the Ray cluster).", ge=0, le=512)
+    backend: Literal["process", "serial", "ray"] = _field(
+        "process", 'Where the rollouts fly: "process" (worker processes on this machine), "serial" (the '
+        'campaign\'s own process, one after the other) or "ray" (one Ray actor per worker, on this machine '
+        "or across a cluster; needs `pip install 'ast_toolkit[ray]'`). The results are the same on every "
+        "backend.")
+    address: str | None = _field(
+        None, 'The Ray cluster to join with backend = "ray": "HOST:PORT" of its head (the port given to '
+        '`ray start --head`, 1 to 65535) or "auto" (the cluster this node belongs to). Leave out to start a '
+        "local Ray instance on this machine. Ignored by the other backends.",
+        pattern=r"^(auto|\[[0-9A-Fa-f:.]+\]:\d{1,5}|[A-Za-z0-9._-]+:\d{1,5})$", example="head-node:6379",
+        shape="HOST:PORT (PORT 1 to 65535) or auto")
+    traces_per_generation: int = _field(
+        1, "Traces (MCAP, runs/<name>/traces/): writing one costs about 11 % of the time it took to fly the "
+        "episode, so these settings decide what logging costs a campaign. Best episodes of each generation "
+        "saved as traces.", ge=0, le=1000)
+    trace_records_only: bool = _field(
+        True, "Save a generation's best only when it beats every earlier episode of the campaign (a new "
+        "record of the fitness): the steps of the learning curve. false = the best of every generation.")
+    failure_traces: Literal["distinct", "all"] = _field(
+        "distinct", '"distinct": save a failing episode only when it is the first with its set of oracles in '
+        'its behaviour cell (README "Behaviour descriptors"); "all": save every failing episode.')
+    max_failure_traces: int = _field(
+        50, "Failing episodes saved as traces, at most (the first ones found).", ge=0, le=100_000)
+    params: dict[str, Any] = _field(
+        dict, "The attacker's hyper-parameters, by name; each attacker checks its own (an unknown or bad key "
+        'is an error naming it). See README "Attackers" for every attacker\'s keys and defaults. Numbers must '
+        "be finite.", example={"sigma": 0.5})
+
+    @field_validator("address", mode="after")
+    @classmethod
+    def _port_in_range(cls, value: str | None) -> str | None:
+        if value is not None and value != "auto":
+            port = int(value.rsplit(":", 1)[1])
+            if not 1 <= port <= 65535:
+                raise PydanticCustomError("port_range", "the port must be between 1 and 65535 (HOST:PORT or auto)")
+        return value
+
+    @field_validator("params", mode="after")
+    @classmethod
+    def _params_finite(cls, value: dict[str, Any]) -> dict[str, Any]:
+        _check_params(value)
+        return value
 
 
 class Scenario(_Section):
     """A whole scenario file, validated and frozen."""
 
-    name: str = Field("scenario", min_length=1, max_length=100, description="a short name for reports")
-    description: str = Field("", max_length=2000)
-    aircraft: AircraftConfig = Field(default_factory=AircraftConfig)
-    dispersion: DispersionConfig = Field(default_factory=DispersionConfig)
-    operator: OperatorConfig = Field(default_factory=OperatorConfig)
-    fcc: FccConfig = Field(default_factory=FccConfig)
-    monitor: MonitorConfig = Field(default_factory=MonitorConfig)
-    oracles: OraclesConfig = Field(default_factory=OraclesConfig)
-    adversary: AdversaryConfig = Field(default_factory=AdversaryConfig)
-    episode: EpisodeConfig = Field(default_factory=EpisodeConfig)
-    campaign: CampaignConfig = Field(default_factory=CampaignConfig)
+    name: str = _field("scenario", "A short name for reports and run folders.", min_length=1, max_length=100,
+                       pattern=SLUG_PATTERN)
+    description: str = _field("", "Free text.", max_length=2000)
+    aircraft: AircraftConfig = _field(AircraftConfig, "")
+    dispersion: DispersionConfig = _field(DispersionConfig, "")
+    operator: OperatorConfig = _field(OperatorConfig, "")
+    fcc: FccConfig = _field(FccConfig, "")
+    monitor: MonitorConfig = _field(MonitorConfig, "")
+    oracles: OraclesConfig = _field(OraclesConfig, "")
+    adversary: AdversaryConfig = _field(AdversaryConfig, "")
+    episode: EpisodeConfig = _field(EpisodeConfig, "")
+    campaign: CampaignConfig = _field(CampaignConfig, "")
 
     @model_validator(mode="after")
     def _substeps_integer(self) -> Scenario:
         steps = self.aircraft.integration_hz * self.fcc.frame_s
         if abs(steps - round(steps)) > 1e-9:
-            raise ValueError(
-                f"aircraft.integration_hz ({self.aircraft.integration_hz}) times fcc.frame_s "
-                f"({self.fcc.frame_s}) must be a whole number of integration steps per frame"
-            )
+            raise _cross_key("{0} times {1} must be a whole number of integration steps per frame",
+                             ("aircraft.integration_hz", self.aircraft.integration_hz),
+                             ("fcc.frame_s", self.fcc.frame_s))
         return self
 
     @property
@@ -272,8 +461,12 @@ class Scenario(_Section):
         """The resolved scenario as a TOML document that :func:`load_scenario` reads back equal."""
         return tomli_w.dumps(self.to_dict())
 
-    def with_updates(self, updates: dict[str, Any]) -> Scenario:
-        """A copy with dotted-key updates applied and validated, e.g. ``{"fcc.max_delay_s": 0}``."""
+    def with_updates(self, updates: dict[str, Any], source: str = "<updates>") -> Scenario:
+        """A copy with dotted-key updates applied and validated, e.g. ``{"fcc.max_delay_s": 0}``.
+
+        Raises:
+            ScenarioError: an update the scenario rules refuse (its ``problems`` name the keys).
+        """
         data = self.model_dump()
         for dotted, value in updates.items():
             node = data
@@ -281,20 +474,133 @@ class Scenario(_Section):
             for p in parents:
                 node = node.setdefault(p, {})
             node[leaf] = value
-        return Scenario.model_validate(data)
+        return scenario_from_dict(data, source)
 
 
-def _format_errors(source: str, err: ValidationError) -> str:
-    lines = [f"{source}: invalid scenario"]
-    for e in err.errors():
-        key = ".".join(str(p) for p in e["loc"]) or "(top level)"
-        if e["type"] == "extra_forbidden":
-            lines.append(f"  - key '{key}': unknown key (check the spelling; see scenarios/a320_landing.toml for every key)")
-            continue
-        value = e.get("input")
-        shown = repr(value) if not isinstance(value, dict) else "a table"
-        lines.append(f"  - key '{key}': value {shown}: {e['msg']}")
-    return "\n".join(lines)
+# --- error messages ---------------------------------------------------------------------------------
+
+
+def _model_of(annotation: Any) -> type[BaseModel] | None:
+    for arg in (annotation, *typing.get_args(annotation)):
+        if isinstance(arg, type) and issubclass(arg, BaseModel):
+            return arg
+    return None
+
+
+def _field_at(loc: tuple[Any, ...]) -> FieldInfo | None:
+    """The field a validation error's location points at (None inside ``params`` or unknown keys)."""
+    model: type[BaseModel] | None = Scenario
+    field = None
+    for part in loc:
+        if model is None or part not in model.model_fields:
+            return None
+        field = model.model_fields[part]
+        model = _model_of(field.annotation)
+    return field
+
+
+def _base_type(field: FieldInfo) -> Any:
+    ann = field.annotation
+    if isinstance(ann, types.UnionType) or typing.get_origin(ann) is typing.Union:
+        args = [a for a in typing.get_args(ann) if a is not type(None)]
+        ann = args[0]
+    return ann
+
+
+def _bounds(field: FieldInfo) -> tuple[Any, bool, Any, bool]:
+    """(low, low excluded, high, high excluded) of a numeric field; None where unbounded."""
+    lo = hi = None
+    lo_open = hi_open = False
+    for m in field.metadata:
+        if isinstance(m, annotated_types.Ge):
+            lo = m.ge
+        elif isinstance(m, annotated_types.Gt):
+            lo, lo_open = m.gt, True
+        elif isinstance(m, annotated_types.Le):
+            hi = m.le
+        elif isinstance(m, annotated_types.Lt):
+            hi, hi_open = m.lt, True
+    if _base_type(field) is float:
+        lo, hi = (None if v is None else float(v) for v in (lo, hi))
+    return lo, lo_open, hi, hi_open
+
+
+def _range_text(field: FieldInfo, doc: bool) -> str:
+    """``200.0 to 3000.0`` (doc) / ``between 200.0 and 3000.0``; ``> 0.0 and <= 30.0``; ``>= 0``."""
+    lo, lo_open, hi, hi_open = _bounds(field)
+    if lo is not None and hi is not None:
+        if not lo_open and not hi_open:
+            return f"{lo} to {hi}" if doc else f"between {lo} and {hi}"
+        return f"{'>' if lo_open else '>='} {lo} and {'<' if hi_open else '<='} {hi}"
+    if lo is not None:
+        return f"{'>' if lo_open else '>='} {lo}"
+    if hi is not None:
+        return f"{'<' if hi_open else '<='} {hi}"
+    return ""
+
+
+def _choices(values: tuple[Any, ...]) -> str:
+    shown = [json.dumps(v) for v in values]
+    return shown[0] if len(shown) == 1 else f"{', '.join(shown[:-1])} or {shown[-1]}"
+
+
+def _what_allowed(field: FieldInfo) -> str:
+    """What a field takes, as the error messages say it (``must be ...``)."""
+    base = _base_type(field)
+    if typing.get_origin(base) is Literal:
+        return f"must be {_choices(typing.get_args(base))}"
+    if base is bool:
+        return "must be true or false"
+    if base in (int, float):
+        kind = "an integer" if base is int else "a number"
+        rng = _range_text(field, doc=False)
+        return f"must be {kind}" + (f" {rng}" if rng else "")
+    if base is str:
+        lengths = {type(m).__name__: m for m in field.metadata}
+        if any(getattr(m, "pattern", None) == SLUG_PATTERN for m in field.metadata):
+            return f"must be {_SLUG_TEXT}, 1 to {_max_len(field)} characters"
+        if "MaxLen" in lengths:
+            low = lengths["MinLen"].min_length if "MinLen" in lengths else 0
+            return f"must be a string of {low} to {lengths['MaxLen'].max_length} characters"
+        extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
+        return f"must be {extra['shape']}" if "shape" in extra else "must be a string"
+    if base is dict or typing.get_origin(base) is dict:
+        return "must be a table"
+    if isinstance(base, type) and issubclass(base, BaseModel):
+        return "must be a table"
+    return "has the wrong type"
+
+
+def _problem(e: dict[str, Any]) -> Problem:
+    loc = tuple(str(p) for p in e["loc"])
+    key = ".".join(loc) or "(top level)"
+    kind = e["type"]
+    value = e.get("input")
+    shown = "a table" if isinstance(value, dict) else _SHOW.repr(value)
+    ctx = e.get("ctx") or {}
+    if kind == "extra_forbidden":
+        return Problem(key, "", "unknown key (check the spelling; `ast-toolkit scenario init FILE` writes every key)")
+    if kind == "cross_key":
+        names = [".".join((*loc, k)) for k, _ in ctx["keys"]]
+        both = " and ".join(f"'{n}' ({_SHOW.repr(v)})" for n, (_, v) in zip(names, ctx["keys"], strict=True))
+        return Problem(both, "", ctx["rule"].format(*names))
+    if kind == "params_value":
+        path = tuple(ctx.get("path", ()))
+        inner = ".".join((*loc, *path))
+        return Problem(inner, _SHOW.repr(ctx["value"]) if "value" in ctx else "", e["msg"])
+    if kind in ("control_character", "port_range"):
+        return Problem(key, shown, e["msg"])
+    field = _field_at(tuple(e["loc"]))
+    if field is None:
+        return Problem(key, shown, e["msg"].replace("Input should be", "must be"))
+    what = _what_allowed(field)
+    if kind == "finite_number":
+        what = what.replace("must be a number", "must be a finite number")
+    return Problem(key, shown, what)
+
+
+def _error(source: str, problems: list[Problem]) -> ScenarioError:
+    return ScenarioError("\n".join(f"{source}: {p.text()}" for p in problems), problems)
 
 
 def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scenario:
@@ -302,7 +608,26 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scen
     try:
         return Scenario.model_validate(data)
     except ValidationError as err:
-        raise ScenarioError(_format_errors(source, err)) from None
+        raise _error(source, [_problem(e) for e in err.errors()]) from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: nested too deeply to validate") from None
+
+
+def scenario_from_bytes(raw: bytes, source: str = "<scenario>") -> Scenario:
+    """Parse and validate the bytes of a TOML scenario file; raise :class:`ScenarioError` naming ``source``."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ScenarioError(f"{source}: not UTF-8 text ({err.reason} at byte {err.start})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ScenarioError(f"{source}: not valid TOML: {err}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: not valid TOML: arrays or tables nested too deeply") from None
+    except Exception as err:  # noqa: BLE001 - any other parser failure is a bad file too
+        raise ScenarioError(f"{source}: not valid TOML: {type(err).__name__}: {err}") from None
+    return scenario_from_dict(data, source)
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -313,13 +638,116 @@ def load_scenario(path: str | Path) -> Scenario:
     """
     path = Path(path)
     try:
-        text = path.read_bytes().decode("utf-8")
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ScenarioError(f"{path}: scenario file not found") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise ScenarioError(f"{path}: cannot read scenario file ({err})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{path}: not valid TOML: {err}") from None
-    return scenario_from_dict(data, str(path))
+    except OSError as err:
+        raise ScenarioError(f"{path}: cannot read scenario file ({err.strerror or err})") from None
+    return scenario_from_bytes(raw, str(path))
+
+
+# --- the documented default scenario --------------------------------------------------------------------
+
+_WIDTH = 100
+_RULE = "# " + "-" * 99
+_HEADER = """\
+The default scenario: a JSBSim A320 on a 3 deg final approach from 1000 ft, flown by the nominal
+operator through a dual-lane COM/MON pitch-rate law, landed and rolled out.
+
+Every key the toolkit accepts is written here with its default value, so this file flies exactly
+the same episodes as an empty scenario. Each key's comment gives its meaning, its unit and the
+values allowed ("a to b" is inclusive; "> a" excludes a). Unknown keys, wrong types (no number in
+quotes, no 1 for true), values out of range and numbers that are not finite are rejected with a
+message naming this file, the key, the value and what is allowed.
+
+Units are in the key names: _ft feet, _kts knots (calibrated), _deg degrees, _dps deg/s,
+_fps ft/s, _s seconds, _g load factor, _hz hertz, _lbs pounds, _frames lane frames.
+
+Written by `ast-toolkit scenario init` from the key definitions in ast_toolkit/scenario.py."""
+
+
+def _comment(text: str) -> list[str]:
+    out: list[str] = []
+    for para in text.split("\n\n"):
+        flat = " ".join(para.split())
+        out.extend(textwrap.wrap(flat, _WIDTH - 2, break_on_hyphens=False, break_long_words=False) or [""])
+        out.append("")
+    return ["# " + line if line else "#" for line in out[:-1]]
+
+
+def _allowed_doc(field: FieldInfo) -> str:
+    base = _base_type(field)
+    if typing.get_origin(base) is Literal:
+        return f"Allowed: {_choices(typing.get_args(base))}."
+    if base is bool:
+        return "Allowed: true or false."
+    if base in (int, float):
+        rng = _range_text(field, doc=True)
+        return f"Allowed: {'integer, ' if base is int else ''}{rng}." if rng else ""
+    if base is str:
+        if any(getattr(m, "pattern", None) == SLUG_PATTERN for m in field.metadata):
+            return f"Allowed: {_SLUG_TEXT}, 1 to {_max_len(field)} characters."
+        if any(getattr(m, "pattern", None) for m in field.metadata):
+            return ""
+        return f"Allowed: at most {_max_len(field)} characters."
+    return ""
+
+
+def _max_len(field: FieldInfo) -> int:
+    return next(m.max_length for m in field.metadata if isinstance(m, annotated_types.MaxLen))
+
+
+def _key_lines(key: str, field: FieldInfo, value: Any) -> list[str]:
+    extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
+    text = " ".join(p for p in (field.description, _allowed_doc(field), extra.get("note", "")) if p)
+    lines = _comment(text)
+    if value is None:
+        lines += ["# " + line for line in tomli_w.dumps({key: extra["example"]}).splitlines()]
+    else:
+        lines += tomli_w.dumps({key: value}).splitlines()
+    return lines
+
+
+def _section_lines(header: str, model: type[BaseModel], values: dict[str, Any], doc: str, top: bool) -> list[str]:
+    lines = ["", _RULE] if top else [""]
+    lines += _comment(doc)
+    lines.append(f"[{header}]")
+    subsections: list[str] = []
+    for key, field in model.model_fields.items():
+        sub = _model_of(field.annotation)
+        if sub is not None:
+            subsections.append(key)
+            continue
+        if isinstance(values[key], dict):  # a free table: campaign.params
+            subsections.append(key)
+            continue
+        lines += _key_lines(key, field, values[key])
+    for key in subsections:
+        field = model.model_fields[key]
+        sub = _model_of(field.annotation)
+        extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
+        if sub is not None and "example" not in extra:
+            lines += _section_lines(f"{header}.{key}", sub, values[key], sub.__doc__ or "", top=False)
+            continue
+        lines += [""] + _comment(field.description or "") + [f"[{header}.{key}]"]
+        lines += ["# " + line for line in tomli_w.dumps(extra["example"]).splitlines()]
+    return lines
+
+
+def default_scenario_toml() -> str:
+    """The documented default scenario: every key with its meaning, unit, range and default value.
+
+    It is generated from the models of this module (their docstrings and each field's description,
+    constraints and default), so the documentation cannot drift from what is validated. It loads to
+    ``Scenario(name=DEFAULT_NAME, description=DEFAULT_DESCRIPTION)``.
+    """
+    sc = Scenario(name=DEFAULT_NAME, description=DEFAULT_DESCRIPTION)
+    values = sc.model_dump()
+    lines = _comment(_HEADER) + [""]
+    for key, field in Scenario.model_fields.items():
+        sub = _model_of(field.annotation)
+        if sub is None:
+            lines += _key_lines(key, field, values[key])
+        else:
+            lines += _section_lines(key, sub, values[key], sub.__doc__ or "", top=True)
+    return "\n".join(lines) + "\n"

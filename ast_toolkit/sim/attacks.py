@@ -29,10 +29,36 @@ _H_SCALE = dict(OBSERVATION)["h_agl_ft"]
 _WOW = [n for n, _ in OBSERVATION].index("main_wow")
 
 
+def _finite(name: str, value: object, lo: float | None = None, hi: float | None = None,
+            positive: bool = False) -> float:
+    """``value`` as a float when it is a finite number in range; else a ValueError naming it."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ValueError(f"{name}={value!r}: must be a finite number")
+    if positive and value <= 0:
+        raise ValueError(f"{name}={value!r}: must be > 0")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise ValueError(f"{name}={value!r}: must be between {lo} and {hi}")
+    return float(value)
+
+
+def _count(name: str, value: object) -> int:
+    """``value`` when it is a whole number of frames >= 1; else a ValueError naming it."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name}={value!r}: must be an integer >= 1")
+    return value
+
+
+def _action(name: str, value: object) -> float:
+    """An action component: finite, in [-1, 1]."""
+    return _finite(name, value, -1.0, 1.0)
+
+
 class _Timed(Policy):
     """A policy of the frame index alone: ``signal(k) -> (u, delay)``, active from ``start_s``."""
 
     def __init__(self, frame_s: float = 0.01, start_s: float = 0.0):
+        _finite("frame_s", frame_s, positive=True)
+        _finite("start_s", start_s, lo=0.0)
         self.frame_s = frame_s
         self.start_frame = int(round(start_s / frame_s))
         self.k = 0
@@ -59,6 +85,8 @@ class Constant(_Timed):
 
     def __init__(self, u: float = 0.5, delay: float = 1.0, **kw):
         super().__init__(**kw)
+        _action("u", u)
+        _action("delay", delay)
         self.u, self.delay = u, delay
 
     def signal(self, k: int) -> tuple[float, float]:
@@ -72,6 +100,9 @@ class Sine(_Timed):
 
     def __init__(self, amplitude: float = 1.0, freq_hz: float = 5.0, delay: float = 1.0, **kw):
         super().__init__(**kw)
+        _action("amplitude", amplitude)
+        _finite("freq_hz", freq_hz, lo=0.0)
+        _action("delay", delay)
         self.amplitude, self.freq_hz, self.delay = amplitude, freq_hz, delay
 
     def signal(self, k: int) -> tuple[float, float]:
@@ -86,6 +117,11 @@ class Chirp(_Timed):
     def __init__(self, amplitude: float = 1.0, f0_hz: float = 0.5, f1_hz: float = 25.0,
                  duration_s: float = 30.0, delay: float = 1.0, **kw):
         super().__init__(**kw)
+        _action("amplitude", amplitude)
+        _finite("f0_hz", f0_hz, lo=0.0)
+        _finite("f1_hz", f1_hz, lo=0.0)
+        _finite("duration_s", duration_s, positive=True)
+        _action("delay", delay)
         self.amplitude, self.f0, self.f1, self.duration_s, self.delay = amplitude, f0_hz, f1_hz, duration_s, delay
 
     def signal(self, k: int) -> tuple[float, float]:
@@ -101,7 +137,9 @@ class BangBang(_Timed):
 
     def __init__(self, amplitude: float = 1.0, half_period_frames: int = 1, delay: float = 1.0, **kw):
         super().__init__(**kw)
-        self.amplitude, self.half, self.delay = amplitude, max(1, int(half_period_frames)), delay
+        _action("amplitude", amplitude)
+        _action("delay", delay)
+        self.amplitude, self.half, self.delay = amplitude, _count("half_period_frames", half_period_frames), delay
 
     def signal(self, k: int) -> tuple[float, float]:
         return (self.amplitude if (k // self.half) % 2 == 0 else -self.amplitude), self.delay
@@ -114,6 +152,9 @@ class Noise(_Timed):
 
     def __init__(self, amplitude: float = 1.0, delay: float | None = None, **kw):
         super().__init__(**kw)
+        _action("amplitude", amplitude)
+        if delay is not None:
+            _action("delay", delay)
         self.amplitude, self.delay = amplitude, delay
 
     def signal(self, k: int) -> tuple[float, float]:
@@ -130,7 +171,8 @@ class Integrator(_Timed):
 
     def __init__(self, amplitude: float = 1.0, rise_frames: int = 4, **kw):
         super().__init__(**kw)
-        self.amplitude, self.rise = amplitude, max(1, int(rise_frames))
+        _action("amplitude", amplitude)
+        self.amplitude, self.rise = amplitude, _count("rise_frames", rise_frames)
 
     def signal(self, k: int) -> tuple[float, float]:
         phase = k % (self.rise + 1)
@@ -155,6 +197,12 @@ class Bounce(Policy):
 
     def __init__(self, push_h_ft: float = 30.0, pull_h_ft: float = 14.0, u: float = 1.0, pull_s: float = 0.8,
                  delay: float = 1.0, frame_s: float = 0.01):
+        _finite("push_h_ft", push_h_ft)
+        _finite("pull_h_ft", pull_h_ft)
+        _action("u", u)
+        _finite("pull_s", pull_s, lo=0.0)
+        _action("delay", delay)
+        _finite("frame_s", frame_s, positive=True)
         self.push_h_ft, self.pull_h_ft, self.u = push_h_ft, pull_h_ft, u
         self.pull_frames, self.delay = int(round(pull_s / frame_s)), delay
         self.reset(np.random.default_rng(0))
