@@ -681,16 +681,8 @@ def scenario_check(
 ) -> None:
     """Validate a scenario file without flying it: exit 0 with one OK line, or 2 with the error."""
     sc = _load(file)
-    console.print(f"{file}: OK (scenario {sc.name!r}, {sum(1 for _ in _keys(sc.to_dict()))} keys resolved)",
+    console.print(f"{file}: OK (scenario {sc.name!r}: every key known, typed and in range)",
                   highlight=False, soft_wrap=True)
-
-
-def _keys(data: dict[str, Any]):
-    for value in data.values():
-        if isinstance(value, dict) and value:
-            yield from _keys(value)
-        else:
-            yield value
 
 
 def main() -> None:

@@ -571,8 +571,13 @@ def _what_allowed(field: FieldInfo) -> str:
     return "has the wrong type"
 
 
+def _key_text(key: str) -> str:
+    """A key as messages show it: control and other unprintable characters escaped."""
+    return key if key.isprintable() else repr(key)[1:-1]
+
+
 def _problem(e: dict[str, Any]) -> Problem:
-    loc = tuple(str(p) for p in e["loc"])
+    loc = tuple(_key_text(str(p)) for p in e["loc"])
     key = ".".join(loc) or "(top level)"
     kind = e["type"]
     value = e.get("input")
@@ -585,7 +590,7 @@ def _problem(e: dict[str, Any]) -> Problem:
         both = " and ".join(f"'{n}' ({_SHOW.repr(v)})" for n, (_, v) in zip(names, ctx["keys"], strict=True))
         return Problem(both, "", ctx["rule"].format(*names))
     if kind == "params_value":
-        path = tuple(ctx.get("path", ()))
+        path = tuple(_key_text(p) for p in ctx.get("path", ()))
         inner = ".".join((*loc, *path))
         return Problem(inner, _SHOW.repr(ctx["value"]) if "value" in ctx else "", e["msg"])
     if kind in ("control_character", "port_range"):

@@ -180,7 +180,6 @@ def test_resume_drops_rows_written_after_the_last_checkpoint(tmp_path):
         (["run", str(DEFAULT_SCENARIO), "--agent", "grid", "--policy", "mlp"], "bounded"),
         (["run", "--resume", "no/such/run"], "not a run folder"),
         (["run", "missing.toml"], "scenario file not found"),
-        (["run"], "SCENARIO"),
     ],
 )
 def test_campaign_user_errors_are_one_message_and_exit_code_2(args, needle, tmp_path):

@@ -1,17 +1,35 @@
+import os
+import shutil
+import subprocess
+import sys
+import tomllib
+import zipfile
+
+import pytest
 from typer.testing import CliRunner
 
+from ast_toolkit import __version__
 from ast_toolkit.cli import app
+from ast_toolkit.scenario import DEFAULT_SCENARIO_PATH, default_scenario_toml
 
-from .conftest import DEFAULT_SCENARIO
+from .conftest import DEFAULT_SCENARIO, ROOT
 
 runner = CliRunner()
 
 
 def test_help_on_every_command():
-    for args in (["--help"], ["simulate", "--help"], ["bench", "--help"], ["bench", "sim", "--help"]):
+    for args in (["--help"], ["simulate", "--help"], ["bench", "--help"], ["bench", "sim", "--help"],
+                 ["scenario", "--help"], ["scenario", "init", "--help"], ["scenario", "check", "--help"]):
         result = runner.invoke(app, args)
         assert result.exit_code == 0, args
         assert "Usage" in result.output
+
+
+def test_version_is_the_package_version():
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0
+    version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
+    assert result.stdout.strip() == f"ast-toolkit {version}" == f"ast-toolkit {__version__}"
 
 
 def test_simulate_a_scripted_attack_prints_the_trip():
@@ -30,7 +48,130 @@ def test_unknown_attack_or_parameter_is_a_clear_error():
     assert "'speed'" in result.output and "freq_hz" in result.output
 
 
-def test_bench_sim_prints_both_rates_and_their_ratio():
-    result = runner.invoke(app, ["bench", "sim", str(DEFAULT_SCENARIO), "--episodes", "1", "--repeats", "1"])
+def test_bench_sim_flies_the_packaged_scenario_from_any_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = runner.invoke(app, ["bench", "sim", "--episodes", "1", "--repeats", "1"])
     assert result.exit_code == 0, result.output
     assert "raw JSBSim" in result.output and "full environment" in result.output and "ratio" in result.output
+
+
+def test_simulate_without_a_scenario_flies_the_packaged_default_from_any_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    result = runner.invoke(app, ["simulate"])
+    assert result.exit_code == 0, result.output
+    assert "a320_landing: nominal (seed 0)" in result.stdout
+    assert "landed after" in result.stdout and "oracles fired │ none" in result.stdout
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_run_without_a_scenario_takes_the_packaged_default_and_its_run_folder(tmp_path, monkeypatch):
+    # A run folder that holds a run already: the command stops before flying, after it has loaded the
+    # packaged scenario and derived the folder runs/<its name>-<agent>-seed<N> in the current folder.
+    monkeypatch.chdir(tmp_path)
+    held = tmp_path / "runs" / "a320_landing-random-seed0"
+    held.mkdir(parents=True)
+    (held / "run.json").write_text("{}")
+    result = runner.invoke(app, ["run", "--agent", "random", "--budget", "1", "--backend", "serial"])
+    assert result.exit_code == 2
+    assert result.stderr.splitlines()[0] == (
+        "error: runs/a320_landing-random-seed0: holds a run already; continue it with --resume "
+        "runs/a320_landing-random-seed0, or choose another --out")
+
+
+@pytest.mark.parametrize("name", ["../../escaped", "/tmp/ast-toolkit-escaped"])
+def test_a_scenario_name_cannot_write_outside_runs(tmp_path, monkeypatch, name):
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    monkeypatch.chdir(work)
+    evil = tmp_path / "evil.toml"
+    evil.write_text(f'name = "{name}"\n')
+    result = runner.invoke(app, ["run", str(evil), "--agent", "random", "--param", "population=1", "--budget", "1",
+                                 "--backend", "serial"])
+    assert result.exit_code == 2
+    assert result.stderr.splitlines()[0].startswith(f"error: {evil}: key 'name': value '{name}': must be a name of")
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*")) == ["a", "a/b", "evil.toml"]
+    assert not os.path.exists("/tmp/ast-toolkit-escaped-random-seed0")
+
+
+def _bad_inputs(tmp_path):
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    return [
+        (["simulate", "--seed", "-1"], "error: Invalid value for '--seed': Input should be greater than or equal to 0"),
+        (["simulate", "--seed", "x"], "error: Invalid value for '--seed'"),
+        (["simulate", "--bogus"], "error: No such option: --bogus"),
+        (["simulate", str(tmp_path / "missing.toml")], f"error: {tmp_path / 'missing.toml'}: scenario file not found"),
+        (["simulate", "--param", "delay=1"], "error: --param needs --attack"),
+        (["simulate", "--attack", "chirp", "--param", "duration_s=0"], "error: --attack chirp --param duration_s=0: must be > 0"),
+        (["simulate", "--attack", "bangbang", "--param", "half_period_frames=0"],
+         "error: --attack bangbang --param half_period_frames=0: must be an integer >= 1"),
+        (["simulate", "--attack", "bangbang", "--param", "half_period_frames=1.5"],
+         "error: --attack bangbang --param half_period_frames=1.5: must be an integer >= 1"),
+        (["simulate", "--attack", "integrator", "--param", "rise_frames=0"],
+         "error: --attack integrator --param rise_frames=0: must be an integer >= 1"),
+        (["simulate", "--attack", "bounce", "--param", "u=nan"], "error: --param u=nan: must be a finite number"),
+        (["simulate", "--attack", "constant", "--param", "u=2"],
+         "error: --attack constant --param u=2: must be between -1.0 and 1.0"),
+        (["simulate", "--attack", "sine", "--param", "freq_hz=fast"], "error: --param freq_hz=fast: expected a number"),
+        (["simulate", "--attack", "sine", "--param", "freq_hz"], "error: --param 'freq_hz': expected KEY=VALUE"),
+        (["run", "--param", "sigma=inf"], "error: --param sigma=inf: must be a finite number"),
+        (["run", "--out", str(a_file)], f"error: --out {a_file}: exists and is not a folder"),
+        (["run", "--out", str(a_file / "run")], f"error: --out {a_file / 'run'}: cannot be created ({a_file} is a file"),
+        (["run", "--workers", "100000"],
+         "error: --workers 100000: must be an integer between 0 and 512 (campaign.workers)"),
+        (["run", "--workers", "-1"], "error: Invalid value for '--workers'"),
+        (["run", "--policy", "nope"],
+         "error: --policy 'nope': must be \"mlp\", \"linear\", \"fourier\" or \"tone\" (campaign.policy)"),
+        (["run", "--backend", "nope"], "error: --backend 'nope': must be \"process\", \"serial\" or \"ray\" (campaign.backend)"),
+        (["run", "--backend", "ray", "--address", "head:99999"],
+         "error: --address 'head:99999': the port must be between 1 and 65535 (HOST:PORT or auto) (campaign.address)"),
+        (["run", "--agent", "../x"], "error: --agent '../x': must be a name of letters"),
+        (["compare", "--policy", "nope"], "error: --policy 'nope': must be \"mlp\""),
+        (["scenario", "check"], "error: Missing argument 'file'"),
+    ]
+
+
+def test_bad_inputs_are_one_line_errors_with_exit_code_2(tmp_path, monkeypatch):
+    cases = _bad_inputs(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    for args, first_line in cases:
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, (args, result.output)
+        lines = result.stderr.splitlines()
+        assert lines and lines[0].startswith(first_line), (args, lines)
+        assert "Traceback" not in result.output and "pydantic.dev" not in result.output, args
+        assert result.stdout == "", args
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]  # nothing flown, no run folder
+
+
+def test_the_installed_command_prints_one_line_errors(tmp_path):
+    cmd = [sys.executable, "-m", "ast_toolkit.cli"]
+    out = subprocess.run([*cmd, "simulate", "--seed", "-1"], capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 2
+    assert out.stderr.splitlines() == ["error: Invalid value for '--seed': Input should be greater than or equal to 0 "
+                                       "(see `python -m ast_toolkit.cli simulate --help`)"]
+    out = subprocess.run([*cmd, "--version"], capture_output=True, text=True, cwd=tmp_path)
+    assert (out.returncode, out.stdout) == (0, f"ast-toolkit {__version__}\n")
+
+
+def test_the_wheel_holds_the_default_scenario_and_flies_it_from_any_folder(tmp_path):
+    src = tmp_path / "src"
+    shutil.copytree(ROOT / "ast_toolkit", src / "ast_toolkit", ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
+                    "-w", str(tmp_path / "whl"), str(src)], check=True, capture_output=True)
+    (wheel,) = (tmp_path / "whl").glob("ast_toolkit-*.whl")
+    with zipfile.ZipFile(wheel) as zf:
+        assert zf.read("ast_toolkit/data/a320_landing.toml").decode() == default_scenario_toml()
+        zf.extractall(tmp_path / "site")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    env = {**os.environ, "PYTHONPATH": str(tmp_path / "site")}
+    code = ("import sys, ast_toolkit.cli as cli; assert cli.__file__.startswith(sys.argv[1]), cli.__file__; "
+            "sys.argv = ['ast-toolkit', 'simulate', '--attack', 'bangbang']; cli.main()")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "site")], capture_output=True, text=True,
+                         cwd=elsewhere, env=env)
+    assert out.returncode == 0, out.stderr
+    assert "a320_landing: bangbang (seed 0)" in out.stdout and "monitor_trip at" in out.stdout
+    assert DEFAULT_SCENARIO_PATH.read_text() == default_scenario_toml()
