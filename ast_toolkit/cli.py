@@ -18,7 +18,6 @@ from rich.text import Text
 from ast_toolkit import __version__
 from ast_toolkit.scenario import DEFAULT_SCENARIO_PATH, Scenario, ScenarioError, load_scenario
 
-
 #: The command-line parser's exceptions (click's, or the copy of click that newer typer vendors).
 _click_errors = sys.modules[typer.BadParameter.__module__]
 _NoArgsIsHelp = getattr(_click_errors, "NoArgsIsHelpError", ())
