@@ -426,6 +426,10 @@ def compare(
         _fail(f"--agents {agents!r}: unknown attacker(s) {', '.join(unknown) or '(none given)'}; "
               f"allowed: {', '.join(sorted(AGENTS))}")
     out = out or Path("runs") / f"compare-{sc.name}"
+    try:
+        _check_out(out)
+    except UsageError as err:
+        _fail(str(err))
     the_budget = Budget(steps=steps) if steps is not None else Budget(episodes=budget)
     total = len(names) * seeds
     done = [0]

@@ -127,6 +127,7 @@ def _bad_inputs(tmp_path):
          "error: --address 'head:99999': the port must be between 1 and 65535 (HOST:PORT or auto) (campaign.address)"),
         (["run", "--agent", "../x"], "error: --agent '../x': must be a name of letters"),
         (["compare", "--policy", "nope"], "error: --policy 'nope': must be \"mlp\""),
+        (["compare", "--out", str(a_file)], f"error: --out {a_file}: exists and is not a folder"),
         (["scenario", "check"], "error: Missing argument 'file'"),
     ]
 
