@@ -176,3 +176,23 @@ def test_the_wheel_holds_the_default_scenario_and_flies_it_from_any_folder(tmp_p
     assert out.returncode == 0, out.stderr
     assert "a320_landing: bangbang (seed 0)" in out.stdout and "monitor_trip at" in out.stdout
     assert DEFAULT_SCENARIO_PATH.read_text() == default_scenario_toml()
+
+
+@pytest.mark.parametrize(
+    ("kind", "params", "message"),
+    [
+        ("chirp", {"duration_s": 0.0}, "duration_s=0.0: must be > 0"),
+        ("bangbang", {"half_period_frames": 0}, "half_period_frames=0: must be an integer >= 1"),
+        ("bangbang", {"half_period_frames": 1.5}, "half_period_frames=1.5: must be an integer >= 1"),
+        ("integrator", {"rise_frames": 0}, "rise_frames=0: must be an integer >= 1"),
+        ("bounce", {"u": float("nan")}, "u=nan: must be a finite number"),
+        ("noise", {"delay": float("inf")}, "delay=inf: must be a finite number"),
+        ("sine", {"start_s": -1.0}, "start_s=-1.0: must be >= 0.0"),
+    ],
+)
+def test_attack_parameters_are_checked_when_built_from_a_spec_too(kind, params, message):
+    from ast_toolkit.policy import PolicySpecError, policy_from_spec
+
+    with pytest.raises(PolicySpecError) as err:
+        policy_from_spec({"kind": kind, "params": params})
+    assert str(err.value).endswith(message)

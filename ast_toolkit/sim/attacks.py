@@ -37,7 +37,9 @@ def _finite(name: str, value: object, lo: float | None = None, hi: float | None 
     if positive and value <= 0:
         raise ValueError(f"{name}={value!r}: must be > 0")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
-        raise ValueError(f"{name}={value!r}: must be between {lo} and {hi}")
+        allowed = f"between {lo} and {hi}" if lo is not None and hi is not None else (
+            f">= {lo}" if lo is not None else f"<= {hi}")
+        raise ValueError(f"{name}={value!r}: must be {allowed}")
     return float(value)
 
 
