@@ -86,16 +86,18 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class Problem:
-    """One bad key of a scenario: ``key`` (dotted, or two keys joined by `` and ``), ``shown`` (the
-    value as the message shows it, or ``""``) and ``what`` (what is wrong, what is allowed)."""
+    """One bad key of a scenario: ``key`` (dotted; for a rule between keys, ``between_keys``, both
+    keys with their values), ``shown`` (the value as the message shows it, or ``""``) and ``what``
+    (what is wrong, what is allowed)."""
 
     key: str
     shown: str
     what: str
+    between_keys: bool = False
 
     def text(self) -> str:
         """``key 'k': value v: what`` (the form every line of a :class:`ScenarioError` takes)."""
-        if " and " in self.key:
+        if self.between_keys:
             return f"keys {self.key}: {self.what}"
         value = f": value {self.shown}" if self.shown else ""
         return f"key '{self.key}'{value}: {self.what}"
@@ -588,7 +590,7 @@ def _problem(e: dict[str, Any]) -> Problem:
     if kind == "cross_key":
         names = [".".join((*loc, k)) for k, _ in ctx["keys"]]
         both = " and ".join(f"'{n}' ({_SHOW.repr(v)})" for n, (_, v) in zip(names, ctx["keys"], strict=True))
-        return Problem(both, "", ctx["rule"].format(*names))
+        return Problem(both, "", ctx["rule"].format(*names), between_keys=True)
     if kind == "params_value":
         path = tuple(_key_text(p) for p in ctx.get("path", ()))
         inner = ".".join((*loc, *path))
