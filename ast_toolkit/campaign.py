@@ -40,8 +40,10 @@ import ast_toolkit
 from ast_toolkit.agents.base import Agent, Result, make_agent
 from ast_toolkit.agents.params import Parameterisation, parameterisation
 from ast_toolkit.behaviour import DESCRIPTORS, coverage_cell, descriptors
+from ast_toolkit.candidates import append_candidates, truncate_candidates
 from ast_toolkit.evaluate import Evaluator, Outcome, Task, make_evaluator
 from ast_toolkit.fileio import atomic_write_text
+from ast_toolkit.mechanism_facts import FACT_COLUMNS, episode_fact_row
 from ast_toolkit.scenario import Scenario, ScenarioError, load_scenario
 from ast_toolkit.sim.episode import ORACLES, Episode
 from ast_toolkit.traces import write_trace
@@ -72,6 +74,7 @@ COLUMNS = (
     + tuple(f"{o}_s" for o in ORACLES)
     + DESCRIPTORS
     + ("trace",)
+    + FACT_COLUMNS  # the facts the mechanism rules read at a trip (ast_toolkit.mechanism_facts)
 )
 GENERATION_COLUMNS = ("generation", "episodes", "sim_seconds", "best_fitness", "mean_fitness", "failures",
                       "trips", "metrics")
@@ -212,6 +215,7 @@ class Campaign:
                 camp._load_checkpoint(ckpt)
             except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
                 raise CampaignError(f"{ckpt_path}: corrupt checkpoint ({err}); start the run again") from None
+        truncate_candidates(run_dir, camp.agent.generation)  # the generations flown again
         if updates:
             atomic_write_text(run_dir / "scenario.toml", scenario.to_toml())
         camp._write_run_json("running")
@@ -253,6 +257,7 @@ class Campaign:
             "objective": c.objective,
             "budget": {"episodes": c.episodes, "sim_seconds": c.sim_seconds},
             "scenario": self.scenario.name,
+            "run_dir": str(self.run_dir),  # as given to `run`: the report's commands work from there
             "versions": {"ast_toolkit": ast_toolkit.__version__, "jsbsim": jsbsim.__version__},
             "generations": self.agent.generation,
             "episodes": self.episodes_used,
@@ -355,6 +360,7 @@ class Campaign:
             "trips": str(self.trips),
             "metrics": json.dumps(metrics, sort_keys=True),
         })
+        append_candidates(self.run_dir, gen, ((t.index, t.seed, t.policy) for t in tasks))
         self.wall_s += time.perf_counter() - t0
         self._write_generation()
 
@@ -390,6 +396,8 @@ class Campaign:
             for name in ORACLES:
                 row[f"{name}_s"] = ep.oracles[name].time_s if ep.oracles[name] else None
             row.update(zip(DESCRIPTORS, (float(x) for x in desc), strict=True))
+            trip = ep.oracles["monitor_trip"]
+            row.update(episode_fact_row(ep.__getitem__, None if trip is None else trip.time_s, sc))
         return {k: _fmt(row.get(k)) for k in COLUMNS}
 
     def _update_best(self, candidates, specs, fitness, outcomes, keep: int = 10) -> None:

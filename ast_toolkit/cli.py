@@ -486,6 +486,85 @@ def report(
         _fail(str(err))
     console.print(f"report: {page}")
     console.print(f"summary: {page.parent / 'summary.md'}")
+
+
+@app.command("trace")
+def trace_cmd(
+    run_dir: Annotated[Path, typer.Argument(metavar="RUN", help="run folder (written by `ast-toolkit run`)")],
+    episode: Annotated[int, typer.Argument(min=0, help="episode number (the `episode` column of episodes.csv)")],
+    out: Annotated[Path | None, typer.Option(help="trace file to write (default RUN/traces/episode-<N>.mcap)")] = None,
+) -> None:
+    """Re-fly one episode of a run folder into a trace (.mcap) that `ast-toolkit replay` checks.
+
+    The scenario is the run folder's scenario.toml, the seed the episode's row of episodes.csv and
+    the policy the candidate's spec (candidates.jsonl; in older folders best.json or the episode's
+    own trace). Exit code 1 if the flight differs from what episodes.csv recorded for it.
+    """
+    import csv
+    import json
+
+    from ast_toolkit.candidates import find_candidate
+    from ast_toolkit.policy import PolicySpecError, policy_from_spec
+    from ast_toolkit.sim.core import rollout
+    from ast_toolkit.traces import TraceError, read_trace, write_trace
+
+    for name in ("scenario.toml", "episodes.csv"):
+        if not (run_dir / name).is_file():
+            _fail(f"{run_dir}: not a run folder ({name} missing)")
+    sc = _load(run_dir / "scenario.toml")
+    try:
+        with (run_dir / "episodes.csv").open(newline="") as f:
+            rows = {r.get("episode"): r for r in csv.DictReader(f)}
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        _fail(f"{run_dir / 'episodes.csv'}: cannot read ({err})")
+    row = rows.get(str(episode))
+    if row is None:
+        _fail(f"{run_dir / 'episodes.csv'}: no episode {episode} (it holds {len(rows)} episodes)")
+    try:
+        seed = int(row["seed"])
+    except (KeyError, TypeError, ValueError):
+        _fail(f"{run_dir / 'episodes.csv'}: episode {episode}: seed {row.get('seed')!r} is not an integer")
+    found = find_candidate(run_dir, episode)
+    if found is not None:
+        spec = found["policy"]
+    elif row.get("trace"):
+        try:
+            spec = read_trace(run_dir / row["trace"]).policy_spec
+        except TraceError as err:
+            _fail(str(err))
+    else:
+        _fail(f"{run_dir}: episode {episode}'s policy is not in the run folder (no candidates.jsonl entry: a folder "
+              "written before that file keeps only its best candidates in best.json and its traced episodes)")
+    if found is not None and int(found.get("seed", seed)) != seed:
+        _fail(f"{run_dir}: episode {episode}: candidates.jsonl's seed {found.get('seed')} differs from episodes.csv's "
+              f"{seed}")
+    try:
+        policy = policy_from_spec(spec)
+    except PolicySpecError as err:
+        _fail(f"{run_dir}: episode {episode}: {err}")
+    out = out or run_dir / "traces" / f"episode-{episode:07d}.mcap"
+    if out.exists():
+        _fail(f"--out {out}: exists (the campaign's own trace of this episode?); name another file with --out")
+    attacker = ""
+    try:
+        attacker = str(json.loads((run_dir / "run.json").read_text()).get("agent", ""))
+    except (OSError, ValueError, AttributeError):
+        pass
+    with console.status(f"re-flying episode {episode} (seed {seed}) ..."):
+        ep = rollout(policy, sc, seed)
+        try:
+            write_trace(out, ep, sc, spec, seed=seed, attacker=attacker,
+                        extra_metadata={"run": str(run_dir), "episode": episode})
+        except OSError as err:
+            _fail(f"--out {out}: cannot write ({err.strerror or err})")
+    console.print(f"episode {episode} (seed {seed}): {ep.end_reason} after {ep.duration_s:.2f} s, max d "
+                  f"{ep.max_d_deg:.3f} deg, failures: {', '.join(ep.failures) or 'none'}", highlight=False, soft_wrap=True)
+    console.print(f"trace: {out}  (check it: ast-toolkit replay {out})", highlight=False, soft_wrap=True)
+    recorded = row.get("max_d_deg", "")
+    if recorded and float(recorded) != ep.max_d_deg:
+        err_console.print(f"warning: the re-flown episode differs from {run_dir / 'episodes.csv'}: max d "
+                          f"{ep.max_d_deg!r} deg, recorded {recorded} deg")
+        raise typer.Exit(1)
 @bench_app.command("ray")
 def bench_ray_cmd(
     scenario: Annotated[Path, typer.Argument(help="scenario TOML file")] = Path("scenarios/a320_landing.toml"),

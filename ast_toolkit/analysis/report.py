@@ -1,17 +1,28 @@
 """``ast-toolkit report``: a self-contained HTML page, a Markdown summary and the data behind them.
 
 What a reviewer files: what was tested (scenario, attacker, budget, seeds, versions), how often each
-oracle fired, the best d, the effort to the first failure, the learning curves, and two PCA views
-of the saved episodes (the traces: every failure and the best of each generation):
+oracle fired, the best d, the effort to the first trip and to the first failure of any oracle, the
+learning curves, every failing episode with its mechanism and how to reproduce it, a time-series
+figure of each mechanism's representative around its trip, and two PCA views of the saved
+episodes (the traces: every failure traced and the best of each generation):
 
 * over the **frequency spectra of the actions** (|FFT| of u in ``SPECTRUM_BANDS`` log-spaced
   bands from 0.1 Hz to the Nyquist frequency, log-scaled), and
 * over the **n = 20 most rewarding states** of each episode (the frames of largest d; the
   features of ``STATE_FEATURES``, standardised),
 
-each with its explained-variance shares, the failures marked by mechanism
-(:mod:`ast_toolkit.analysis.mechanism`). Each mechanism found is a cluster with its count, a
-representative trace (the largest d) and the ``replay`` and ``view`` commands for it.
+each with its explained-variance shares and its top loadings (what drives each component), the
+failures marked by mechanism (:mod:`ast_toolkit.analysis.mechanism`).
+
+Every failing episode is named by the mechanism rules from the facts the episodes table records at
+its trip (``trip_*`` columns), traced or not; a run folder written before those columns gets its
+mechanisms from its traces only (and says so). The ``replay``, ``view`` and ``trace`` commands name
+the run folder as it was given to ``ast-toolkit run`` (``run.json``'s ``run_dir``), so they work
+from the folder the campaign was started in.
+
+Figures are drawn at ``FIGURE_DPI`` and shown at their pixel size (:data:`FIGURE_CSS_SCALE`), so
+their smallest text is ``MIN_FONT_PT / 72 * FIGURE_DPI * FIGURE_CSS_SCALE`` px high on a 1000 px
+page (``data/figures.json`` records each figure's size, dpi, smallest font and CSS width).
 """
 
 from __future__ import annotations
@@ -21,9 +32,11 @@ import csv
 import html
 import io
 import json
+import math
+import re
 import tomllib
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePath
 from typing import Any
 
 import matplotlib
@@ -31,25 +44,64 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.text import Text  # noqa: E402
 from sklearn.decomposition import PCA  # noqa: E402
 
-from ast_toolkit.analysis.mechanism import MECHANISMS, Finding, classify  # noqa: E402
+from ast_toolkit.analysis.mechanism import (  # noqa: E402
+    MECHANISMS,
+    Finding,
+    MissingFacts,
+    classify,
+    classify_row,
+    first_failure,
+    row_failed,
+    row_times,
+)
 from ast_toolkit.fileio import atomic_write_bytes, atomic_write_text  # noqa: E402
+from ast_toolkit.mechanism_facts import FACT_COLUMNS  # noqa: E402
 from ast_toolkit.scenario import Scenario, ScenarioError, scenario_from_dict  # noqa: E402
 from ast_toolkit.sim.episode import ORACLES  # noqa: E402
 from ast_toolkit.traces import Trace, TraceError, read_trace  # noqa: E402
 
 SPECTRUM_BANDS = 24
 TOP_STATES = 20
+TOP_LOADINGS = 3
 STATE_FEATURES = ("h_agl_ft", "hdot_fps", "vc_kts", "theta_deg", "q_dps", "alpha_deg", "nz_g", "main_wow",
                   "com_mode", "mon_mode", "integrator_gap_deg", "u_cmd_dps", "delay_s")
 COLORS = {"high-frequency input": "#d62728", "integrator drift": "#1f77b4",
           "landing bounce / mode mismatch": "#2ca02c", "other": "#9467bd", "no failure": "#bbbbbb"}
+UNKNOWN = "unknown (no trace, no trip facts)"
 RUN_FILES = ("run.json", "scenario.toml", "episodes.csv", "generations.csv")
+#: Seconds of a representative's trace drawn before and after its trip (or first failure).
+WINDOW_BEFORE_S = 3.0
+WINDOW_AFTER_S = 0.5
+FIGURE_DPI = 100
+#: CSS pixels per figure pixel: figures are shown at their own size on the page.
+FIGURE_CSS_SCALE = 1.0
+MIN_FONT_PT = 9.0
+PAGE_WIDTH_PX = 1000
+_RC = {"font.size": 10.0, "axes.titlesize": 11.0, "axes.labelsize": 10.0, "xtick.labelsize": MIN_FONT_PT,
+       "ytick.labelsize": MIN_FONT_PT, "legend.fontsize": MIN_FONT_PT, "figure.dpi": FIGURE_DPI}
 
 
 class ReportError(ValueError):
     """A run folder that cannot be reported on (missing or corrupt file); names the file."""
+
+
+@dataclass
+class Failure:
+    """One failing episode of a run: what fired, when, its mechanism, and how to see it again."""
+
+    episode: int
+    seed: int
+    generation: int
+    oracle: str
+    time_s: float
+    max_d_deg: float
+    mechanism: str
+    source: str  # "table" (the trip facts of episodes.csv), "trace", or "" (unknown)
+    trace: str | None  # the trace's path relative to the run folder, None if not traced
+    finding: Finding | None
 
 
 @dataclass
@@ -61,23 +113,83 @@ class RunData:
     generations: list[dict[str, str]]
     traces: list[Trace] = field(default_factory=list)
     findings: dict[str, Finding] = field(default_factory=dict)  # trace path -> finding (failures only)
+    failures: list[Failure] = field(default_factory=list)
+    has_facts: bool = True
 
     @property
     def label(self) -> str:
         return f"{self.info['agent']} seed {self.info['seed']}"
 
+    @property
+    def given_dir(self) -> str:
+        """The run folder as given to ``ast-toolkit run`` (or, for older folders, to ``report``)."""
+        return str(self.info.get("run_dir") or self.path)
 
-def _csv(path: Path, required: tuple[str, ...]) -> list[dict[str, str]]:
+    def command_path(self, rel: str) -> str:
+        """A path inside the run folder as the commands printed in the report name it."""
+        return str(PurePath(self.given_dir) / rel)
+
+
+def _csv(path: Path, required: tuple[str, ...]) -> tuple[list[dict[str, str]], list[str]]:
     try:
         with path.open(newline="") as f:
             reader = csv.DictReader(f)
             rows = list(reader)
-            missing = [c for c in required if c not in (reader.fieldnames or [])]
+            names = list(reader.fieldnames or [])
     except (OSError, UnicodeDecodeError, csv.Error) as err:
         raise ReportError(f"{path}: cannot read ({err})") from None
+    missing = [c for c in required if c not in names]
     if missing:
         raise ReportError(f"{path}: not a run table (columns missing: {', '.join(missing)})")
-    return rows
+    return rows, names
+
+
+_INT, _NUM, _STR = "an integer", "a number", "a string"
+#: run.json keys the report reads, and what each must be (nested dicts by their own spec).
+RUN_JSON_SPEC: dict[str, Any] = {
+    "agent": _STR, "policy": _STR, "seed": _INT, "episodes": _INT, "sim_seconds": _NUM,
+    "budget": {"episodes": _INT, "sim_seconds": _NUM},
+    "versions": {"ast_toolkit": _STR, "jsbsim": _STR},
+}
+
+
+def _check_run_json(info: Any, where: Path) -> None:
+    """Refuse a run.json without a key the report reads, or with a value of the wrong type."""
+
+    def check(obj: Any, spec: dict[str, Any], prefix: str) -> None:
+        if not isinstance(obj, dict):
+            raise ReportError(f"{where}: {prefix.rstrip('.') or 'the file'} is not a JSON object")
+        for key, want in spec.items():
+            name = prefix + key
+            if key not in obj:
+                raise ReportError(f"{where}: key {name!r} missing (a run.json written by `ast-toolkit run` has it)")
+            value = obj[key]
+            if isinstance(want, dict):
+                check(value, want, name + ".")
+                continue
+            ok = {_INT: isinstance(value, int) and not isinstance(value, bool),
+                  _NUM: isinstance(value, (int, float)) and not isinstance(value, bool)
+                  and math.isfinite(value),
+                  _STR: isinstance(value, str)}[want]
+            if not ok:
+                raise ReportError(f"{where}: {name} is {json.dumps(value)[:60]}, expected {want}")
+
+    check(info, RUN_JSON_SPEC, "")
+    ft = info.get("first_trip")
+    if ft is not None and not isinstance(ft, dict):
+        raise ReportError(f"{where}: first_trip is {json.dumps(ft)[:60]}, expected an object or null")
+    if info.get("run_dir") is not None and not isinstance(info["run_dir"], str):
+        raise ReportError(f"{where}: run_dir is {json.dumps(info['run_dir'])[:60]}, expected a string")
+
+
+def _num(row: dict[str, str], key: str, where: Path, default: float | None = None) -> float | None:
+    text = row.get(key, "")
+    if text in ("", None):
+        return default
+    try:
+        return float(text)
+    except ValueError:
+        raise ReportError(f"{where}: episode {row.get('episode')!r}: {key} is {text!r}, expected a number") from None
 
 
 def load_run(path: str | Path) -> RunData:
@@ -90,19 +202,28 @@ def load_run(path: str | Path) -> RunData:
             raise ReportError(f"{path / name}: missing (a run folder holds {', '.join(RUN_FILES)})")
     try:
         info = json.loads((path / "run.json").read_text())
-        for key in ("agent", "seed", "episodes", "policy"):
-            info[key]
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as err:
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
         raise ReportError(f"{path / 'run.json'}: corrupt ({err})") from None
+    _check_run_json(info, path / "run.json")
     try:
         scenario = scenario_from_dict(tomllib.loads((path / "scenario.toml").read_text()), str(path / "scenario.toml"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
         raise ReportError(f"{path / 'scenario.toml'}: corrupt ({err})") from None
     except ScenarioError as err:
         raise ReportError(str(err)) from None
-    rows = _csv(path / "episodes.csv", ("episode", "generation", "fitness", "max_d_deg", "duration_s", "trace"))
-    gens = _csv(path / "generations.csv", ("generation", "episodes", "best_fitness"))
-    run = RunData(path, info, scenario, rows, gens)
+    rows, names = _csv(path / "episodes.csv", ("episode", "generation", "seed", "valid", "fitness", "max_d_deg",
+                                                "duration_s", "trace"))
+    for row in rows:  # every number the report prints or sums, checked once
+        for key in ("episode", "generation", "seed"):
+            if not re.fullmatch(r"-?\d+", row[key] or ""):
+                raise ReportError(f"{path / 'episodes.csv'}: {key} is {row[key]!r}, expected an integer")
+        for key in ("max_d_deg", "duration_s", *(f"{o}_s" for o in ORACLES), *FACT_COLUMNS):
+            _num(row, key, path / "episodes.csv")
+        if row["trace"] and (PurePath(row["trace"]).is_absolute() or ".." in PurePath(row["trace"]).parts):
+            raise ReportError(f"{path / 'episodes.csv'}: trace {row['trace']!r} is not a path inside the run folder")
+    gens, _ = _csv(path / "generations.csv", ("generation", "episodes", "best_fitness"))
+    run = RunData(path, info, scenario, rows, gens, has_facts=all(c in names for c in FACT_COLUMNS))
+    by_rel: dict[str, Finding] = {}
     for rel in sorted({r["trace"] for r in rows if r["trace"]}):
         try:
             trace = read_trace(path / rel)
@@ -110,11 +231,39 @@ def load_run(path: str | Path) -> RunData:
             raise ReportError(str(err)) from None
         run.traces.append(trace)
         if any(v is not None for k, v in trace.summary["oracles"].items() if k != "sim_fault"):
-            run.findings[str(trace.path)] = classify(trace.__getitem__, trace.events, scenario)
+            finding = classify(trace.__getitem__, trace.events, scenario)
+            run.findings[str(trace.path)] = by_rel[rel] = finding
+    for row in rows:
+        if not row_failed(row):
+            continue
+        rel = row["trace"] or None
+        try:
+            finding, source = classify_row(row, scenario), "table"
+        except MissingFacts:
+            finding = by_rel.get(rel) if rel else None
+            source = "trace" if finding is not None else ""
+        times = row_times(row)
+        oracle = finding.oracle if finding is not None else (
+            "monitor_trip" if times["monitor_trip"] is not None else first_failure(times))
+        run.failures.append(Failure(
+            episode=int(row["episode"]), seed=int(row["seed"]), generation=int(row["generation"]), oracle=oracle,
+            time_s=float(times[oracle]), max_d_deg=_num(row, "max_d_deg", path, 0.0),
+            mechanism=finding.mechanism if finding is not None else UNKNOWN, source=source, trace=rel,
+            finding=finding))
     return run
 
 
 # -- features -----------------------------------------------------------------------------------
+
+
+def band_edges_hz(frame_s: float) -> np.ndarray:
+    """The (SPECTRUM_BANDS + 1,) edges of the spectrum bands, Hz: 0.1 Hz to the Nyquist frequency."""
+    return np.geomspace(0.1, 0.5 / frame_s, SPECTRUM_BANDS + 1)
+
+
+def band_names(frame_s: float) -> list[str]:
+    edges = band_edges_hz(frame_s)
+    return [f"u {lo:.2g}-{hi:.2g} Hz" for lo, hi in zip(edges[:-1], edges[1:], strict=True)]
 
 
 def action_spectrum(u: np.ndarray, frame_s: float) -> np.ndarray:
@@ -123,7 +272,7 @@ def action_spectrum(u: np.ndarray, frame_s: float) -> np.ndarray:
         return np.zeros(SPECTRUM_BANDS)
     mag = np.abs(np.fft.rfft(u - u.mean())) / len(u)
     freq = np.fft.rfftfreq(len(u), frame_s)
-    edges = np.geomspace(0.1, 0.5 / frame_s, SPECTRUM_BANDS + 1)
+    edges = band_edges_hz(frame_s)
     idx = np.clip(np.searchsorted(edges, freq, side="right") - 1, 0, SPECTRUM_BANDS - 1)
     bands = np.zeros(SPECTRUM_BANDS)
     np.add.at(bands, idx[freq >= edges[0]], mag[freq >= edges[0]])
@@ -143,8 +292,9 @@ def top_states(trace: Trace, n: int = TOP_STATES) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-def _pca(x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """2-D PCA scores and explained-variance shares, or None with too few distinct points."""
+def _pca(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """2-D PCA scores, explained-variance shares and (2, features) loadings, or None with too few
+    distinct points."""
     if len(x) < 3:
         return None
     std = x.std(axis=0)
@@ -152,17 +302,68 @@ def _pca(x: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     if np.allclose(z, 0.0):
         return None
     pca = PCA(n_components=2, svd_solver="full").fit(z)
-    return pca.transform(z), pca.explained_variance_ratio_
+    return pca.transform(z), pca.explained_variance_ratio_, pca.components_
 
 
-# -- the report ---------------------------------------------------------------------------------
+def top_loadings(components: np.ndarray, names: list[str], n: int = TOP_LOADINGS) -> list[list[dict[str, Any]]]:
+    """For each component, its ``n`` largest loadings by magnitude: ``{"feature", "loading"}``."""
+    out = []
+    for comp in components:
+        order = np.argsort(-np.abs(comp), kind="stable")[:n]
+        out.append([{"feature": names[i], "loading": float(comp[i])} for i in order])
+    return out
 
 
-def _png(fig) -> bytes:
+def loading_text(loadings: list[dict[str, Any]]) -> str:
+    return ", ".join(f"{'+' if x['loading'] >= 0 else '-'}{abs(x['loading']):.2f} {x['feature']}" for x in loadings)
+
+
+# -- figures ------------------------------------------------------------------------------------
+
+
+@dataclass
+class Figure:
+    """A drawn figure: its PNG and what the page needs to show its text at a readable size."""
+
+    png: bytes
+    width_in: float
+    height_in: float
+    dpi: float
+    min_font_pt: float
+
+    @property
+    def width_px(self) -> int:
+        return int(round(self.width_in * self.dpi))
+
+    @property
+    def css_width_px(self) -> int:
+        return int(round(self.width_px * FIGURE_CSS_SCALE))
+
+    @property
+    def min_text_px(self) -> float:
+        """Height of the smallest text on the page, CSS px: points -> figure pixels -> CSS pixels."""
+        return self.min_font_pt / 72.0 * self.dpi * self.css_width_px / self.width_px
+
+    def record(self) -> dict[str, float]:
+        return {"width_in": self.width_in, "height_in": self.height_in, "dpi": self.dpi,
+                "png_width_px": self.width_px, "css_width_px": self.css_width_px,
+                "min_font_pt": self.min_font_pt, "min_text_px": self.min_text_px}
+
+
+def _new_figure(width_in: float, height_in: float, rows: int = 1, **kw):
+    with plt.rc_context(_RC):
+        return plt.subplots(rows, 1, figsize=(width_in, height_in), dpi=FIGURE_DPI, layout="constrained", **kw)
+
+
+def _png(fig) -> Figure:
+    """Render ``fig`` at its own size (no tight crop: the PNG is width_in x dpi pixels wide)."""
+    texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
+    min_pt = min((t.get_fontsize() for t in texts), default=MIN_FONT_PT)
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=FIGURE_DPI)
+    w, h = fig.get_size_inches()
     plt.close(fig)
-    return buf.getvalue()
+    return Figure(buf.getvalue(), float(w), float(h), float(FIGURE_DPI), float(min_pt))
 
 
 def _mechanism_of(run: RunData, trace: Trace) -> str:
@@ -172,20 +373,114 @@ def _mechanism_of(run: RunData, trace: Trace) -> str:
     return f.mechanism if f.mechanism in COLORS else "other"
 
 
-def _scatter(points: list[tuple[np.ndarray, str, str]], title: str, var: np.ndarray, markers: dict[str, str]):
-    fig, ax = plt.subplots(figsize=(6.4, 4.6))
-    for mech in [*MECHANISMS, "no failure"]:
-        for label, marker in markers.items():
-            xy = np.array([p for p, m, lab in points if m == mech and lab == label])
-            if len(xy):
-                ax.scatter(xy[:, 0], xy[:, 1], s=22, marker=marker, color=COLORS[mech], alpha=0.8,
-                           label=f"{mech}" + (f" ({label})" if len(markers) > 1 else ""))
-    ax.set_xlabel(f"PC1 ({var[0]:.0%} of variance)")
-    ax.set_ylabel(f"PC2 ({var[1]:.0%} of variance)")
-    ax.set_title(title)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
-    return fig
+def _scatter(points: list[tuple[np.ndarray, str, str]], title: str, var: np.ndarray,
+             loadings: list[list[dict[str, Any]]], markers: dict[str, str]) -> Figure:
+    with plt.rc_context(_RC):
+        fig, ax = _new_figure(8.0, 5.6)
+        for mech in [*MECHANISMS, "no failure"]:
+            for label, marker in markers.items():
+                xy = np.array([p for p, m, lab in points if m == mech and lab == label])
+                if len(xy):
+                    ax.scatter(xy[:, 0], xy[:, 1], s=22, marker=marker, color=COLORS[mech], alpha=0.8,
+                               label=f"{mech}" + (f" ({label})" if len(markers) > 1 else ""))
+        ax.set_xlabel(f"PC1 ({var[0]:.0%} of variance): {loading_text(loadings[0][:2])}")
+        ax.set_ylabel(f"PC2 ({var[1]:.0%}): {loading_text(loadings[1][:2])}")
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best")
+        return _png(fig)
+
+
+MODE_NAMES = ("FLIGHT", "FLARE", "GROUND")
+#: The series of a mechanism figure: (data-file column, trace column or None when derived).
+SERIES = ("t_s", "d_deg", "threshold_deg", "com_order_deg", "mon_order_deg", "u_cmd_dps", "com_u_dps",
+          "mon_u_dps", "delay_ms", "com_mode", "mon_mode", "com_integrator_deg", "mon_integrator_deg")
+
+
+def mechanism_series(trace: Trace, t0_s: float, threshold_deg: float) -> dict[str, np.ndarray]:
+    """The plotted series of a trace between ``t0_s - WINDOW_BEFORE_S`` and ``t0_s + WINDOW_AFTER_S``."""
+    t = trace["t_s"]
+    sel = (t >= t0_s - WINDOW_BEFORE_S) & (t <= t0_s + WINDOW_AFTER_S)
+    out = {}
+    for name in SERIES:
+        if name == "threshold_deg":
+            out[name] = np.full(int(sel.sum()), threshold_deg)
+        elif name == "delay_ms":
+            out[name] = trace["delay_s"][sel] * 1000.0
+        else:
+            out[name] = trace[name][sel]
+    return out
+
+
+def mechanism_figure(series: dict[str, np.ndarray], t0_s: float, title: str, t0_label: str) -> Figure:
+    """Six panels around the trip: d and the threshold, both orders, u, the MON delay, both modes,
+    both integrators; time in s on the shared x axis."""
+    t = series["t_s"]
+    with plt.rc_context(_RC):
+        fig, axes = _new_figure(9.0, 11.0, rows=6, sharex=True)
+        ax = axes[0]
+        ax.plot(t, series["d_deg"], color="k", lw=1.2, label="d")
+        ax.plot(t, series["threshold_deg"], color="r", ls="--", lw=1, label="threshold")
+        ax.set_ylabel("d, deg")
+        ax.set_title(title)
+        ax = axes[1]
+        ax.plot(t, series["com_order_deg"], lw=1.1, label="COM order")
+        ax.plot(t, series["mon_order_deg"], lw=1.1, ls="--", label="MON order")
+        ax.set_ylabel("order, deg")
+        ax = axes[2]
+        ax.plot(t, series["u_cmd_dps"], color="0.3", lw=1.1, label="u command")
+        ax.plot(t, series["com_u_dps"], lw=0.9, label="u as COM sampled")
+        ax.plot(t, series["mon_u_dps"], lw=0.9, ls="--", label="u as MON sampled")
+        ax.set_ylabel("u, deg/s")
+        ax = axes[3]
+        ax.plot(t, series["delay_ms"], color="tab:purple", lw=1.1, label="MON delay")
+        ax.set_ylabel("MON delay, ms")
+        ax = axes[4]
+        ax.step(t, series["com_mode"], where="post", lw=1.3, label="COM mode")
+        ax.step(t, series["mon_mode"], where="post", lw=1.3, ls="--", label="MON mode")
+        ax.set_yticks(range(len(MODE_NAMES)), MODE_NAMES)
+        ax.set_ylim(-0.3, 2.3)
+        ax.set_ylabel("mode")
+        ax = axes[5]
+        ax.plot(t, series["com_integrator_deg"], lw=1.1, label="COM integrator")
+        ax.plot(t, series["mon_integrator_deg"], lw=1.1, ls="--", label="MON integrator")
+        ax.set_ylabel("integrator, deg")
+        ax.set_xlabel("simulated time, s")
+        for ax in axes:
+            ax.axvline(t0_s, color="r", lw=0.8, alpha=0.6)
+            ax.grid(alpha=0.3)
+            ax.legend(loc="upper left", ncols=3)
+        axes[0].annotate(t0_label, (t0_s, 1.0), xycoords=("data", "axes fraction"), ha="right", va="top",
+                         color="r", fontsize=MIN_FONT_PT)
+        return _png(fig)
+
+
+def slug(text: str) -> str:
+    """A file-name slug of a mechanism's name."""
+    return re.sub(r"[^a-z0-9]+", "_", text.lower()).strip("_") or "mechanism"
+
+
+# -- the report ---------------------------------------------------------------------------------
+
+
+def _first(run: RunData, oracles: tuple[str, ...]) -> tuple[int | None, float | None]:
+    """Episodes and simulated seconds (s) up to and including the first valid episode in which one
+    of ``oracles`` fired, in candidate order; (None, None) if none did."""
+    sim_s = 0.0
+    for n, row in enumerate(sorted(run.rows, key=lambda r: int(r["episode"])), start=1):
+        sim_s += float(row["duration_s"] or 0.0)
+        if row.get("valid") == "1" and any(row.get(f"{o}_s") for o in oracles):
+            return n, sim_s
+    return None, None
+
+
+def _budget_text(budget: dict[str, Any]) -> str:
+    parts = []
+    if budget["episodes"]:
+        parts.append(f"{budget['episodes']} episodes")
+    if budget["sim_seconds"]:
+        parts.append(f"{budget['sim_seconds']:,.0f} simulated s")
+    return " / ".join(parts) or "none"
 
 
 def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
@@ -196,69 +491,88 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
     out = Path(out)
     data_dir = out / "data"
     markers = dict(zip([r.label for r in runs], "os^Dv<>p*hX", strict=False))
-    figures: dict[str, bytes] = {}
+    figures: dict[str, Figure] = {}
     data: dict[str, Any] = {}
 
     # What was tested, and what was found.
+    failure_oracles = tuple(o for o in ORACLES if o != "sim_fault")
     overview = []
     for r in runs:
         counts = {o: sum(1 for row in r.rows if row.get(f"{o}_s")) for o in ORACLES}
-        first = next((row for row in r.rows if any(row.get(f"{o}_s") for o in ORACLES if o != "sim_fault")), None)
-        sim_to_first = None
-        if first is not None:
-            sim_to_first = sum(float(row["duration_s"] or 0) for row in r.rows[: int(first["episode"]) + 1])
+        n_fail, s_fail = _first(r, failure_oracles)
+        n_trip, s_trip = _first(r, ("monitor_trip",))
         overview.append({
-            "run": str(r.path), "agent": r.info["agent"], "policy": r.info["policy"], "seed": r.info["seed"],
-            "budget_episodes": r.info["budget"]["episodes"], "episodes": r.info["episodes"],
+            "run": str(r.path), "run_dir": r.given_dir, "agent": r.info["agent"], "policy": r.info["policy"],
+            "seed": r.info["seed"], "budget_episodes": r.info["budget"]["episodes"],
+            "budget_sim_seconds": r.info["budget"]["sim_seconds"], "episodes": r.info["episodes"],
             "sim_seconds": r.info["sim_seconds"], "scenario": r.scenario.name,
             "toolkit": r.info["versions"]["ast_toolkit"], "jsbsim": r.info["versions"]["jsbsim"],
             "best_max_d_deg": max((float(x["max_d_deg"]) for x in r.rows if x["max_d_deg"]), default=0.0),
-            "episodes_to_first_failure": None if first is None else int(first["episode"]) + 1,
-            "sim_s_to_first_failure": sim_to_first,
-            "first_trip": r.info.get("first_trip"), "traces": len(r.traces), **{f"n_{o}": c for o, c in counts.items()},
+            "episodes_to_first_trip": n_trip, "sim_s_to_first_trip": s_trip,
+            "episodes_to_first_failure": n_fail, "sim_s_to_first_failure": s_fail,
+            "failing_episodes": len(r.failures), "invalid_episodes": sum(1 for x in r.rows if x["valid"] != "1"),
+            "traces": len(r.traces), "trip_facts_in_table": r.has_facts,
+            **{f"n_{o}": c for o, c in counts.items()},
         })
     data["overview"] = overview
 
+    # Every failing episode.
+    failures = [{
+        "run": r.label, "episode": f.episode, "seed": f.seed, "generation": f.generation, "oracle": f.oracle,
+        "time_s": f.time_s, "max_d_deg": f.max_d_deg, "mechanism": f.mechanism, "named_from": f.source,
+        "trace": None if f.trace is None else r.command_path(f.trace),
+        "trace_command": None if f.trace is not None else f"ast-toolkit trace {r.given_dir} {f.episode}",
+    } for r in runs for f in r.failures]
+    data["failures"] = failures
+
     # Learning curves.
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    curves = []
-    for r in runs:
-        x = [int(g["episodes"]) for g in r.generations]
-        y = [float(g["best_fitness"]) for g in r.generations]
-        curves += [{"run": r.label, "episodes": a, "best_fitness": b} for a, b in zip(x, y, strict=True)]
-        ax.plot(x, y, marker=markers[r.label], ms=3, label=r.label)
-    thr = runs[0].scenario.monitor.threshold_deg
-    if all(r.scenario.campaign.objective == "sustained_d" for r in runs):
-        ax.axhline(thr, color="k", ls="--", lw=1, label=f"trip threshold {thr:g} deg")
-    ax.set_xlabel("episodes")
-    ax.set_ylabel(f"best fitness ({runs[0].scenario.campaign.objective})")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    figures["learning_curves"] = _png(fig)
+    with plt.rc_context(_RC):
+        fig, ax = _new_figure(8.0, 4.2)
+        curves = []
+        for r in runs:
+            x = [int(g["episodes"]) for g in r.generations]
+            y = [float(g["best_fitness"]) for g in r.generations]
+            curves += [{"run": r.label, "episodes": a, "best_fitness": b} for a, b in zip(x, y, strict=True)]
+            ax.plot(x, y, marker=markers[r.label], ms=3, label=r.label)
+        thr = runs[0].scenario.monitor.threshold_deg
+        objective = runs[0].scenario.campaign.objective
+        if all(r.scenario.campaign.objective == "sustained_d" for r in runs):
+            ax.axhline(thr, color="k", ls="--", lw=1, label=f"trip threshold {thr:g} deg")
+        ax.set_xlabel("episodes")
+        ax.set_ylabel(f"best fitness ({objective}" + (", deg)" if objective in ("sustained_d", "max_d") else
+                                                      ", deg x frames)" if objective == "return" else ")"))
+        ax.grid(alpha=0.3)
+        ax.legend()
+        figures["learning_curves"] = _png(fig)
     data["learning_curves"] = curves
 
     # Oracle counts.
-    fig, ax = plt.subplots(figsize=(6.4, 3.2))
-    width = 0.8 / len(runs)
-    for i, row in enumerate(overview):
-        ax.bar(np.arange(len(ORACLES)) + i * width, [row[f"n_{o}"] for o in ORACLES], width,
-               label=runs[i].label)
-    ax.set_xticks(np.arange(len(ORACLES)) + 0.4 - width / 2, ORACLES, rotation=20, fontsize=8)
-    ax.set_ylabel("episodes")
-    ax.legend(fontsize=7)
-    figures["oracle_counts"] = _png(fig)
+    with plt.rc_context(_RC):
+        fig, ax = _new_figure(8.0, 3.8)
+        width = 0.8 / len(runs)
+        for i, row in enumerate(overview):
+            ax.bar(np.arange(len(ORACLES)) + i * width, [row[f"n_{o}"] for o in ORACLES], width,
+                   label=runs[i].label)
+        ax.set_xticks(np.arange(len(ORACLES)) + 0.4 - width / 2, [o.replace("_", " ") for o in ORACLES])
+        ax.set_ylabel("episodes")
+        ax.legend()
+        figures["oracle_counts"] = _png(fig)
 
     # The two PCA views over the traces.
     traced = [(r, t) for r in runs for t in r.traces]
+    frame_s = runs[0].scenario.fcc.frame_s
     spectra = np.array([action_spectrum(t["action_u"], r.scenario.fcc.frame_s) for r, t in traced]) \
         if traced else np.zeros((0, SPECTRUM_BANDS))
     pca_views: dict[str, Any] = {}
     res = _pca(spectra)
     if res is not None:
-        scores, var = res
+        scores, var, comps = res
+        loads = top_loadings(comps, band_names(frame_s))
         pts = [(scores[i], _mechanism_of(r, t), r.label) for i, (r, t) in enumerate(traced)]
-        figures["pca_spectra"] = _png(_scatter(pts, "PCA over the action spectra (one point per trace)", var, markers))
-        pca_views["spectra"] = {"explained_variance": var.tolist(), "points": [
+        figures["pca_spectra"] = _scatter(pts, "PCA over the action spectra (one point per trace)", var, loads,
+                                          markers)
+        pca_views["spectra"] = {"explained_variance": var.tolist(), "features": band_names(frame_s),
+                                "loadings": comps.tolist(), "top_loadings": loads, "points": [
             {"trace": str(t.path), "run": r.label, "mechanism": _mechanism_of(r, t), "pc1": float(scores[i, 0]),
              "pc2": float(scores[i, 1])} for i, (r, t) in enumerate(traced)]}
     states = [(r, t, top_states(t)) for r, t in traced]
@@ -266,47 +580,85 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
         x = np.concatenate([s for _, _, s in states])
         res = _pca(x)
         if res is not None:
-            scores, var = res
+            scores, var, comps = res
+            loads = top_loadings(comps, list(STATE_FEATURES))
             owners = [(r, t) for r, t, s in states for _ in range(len(s))]
             pts = [(scores[i], _mechanism_of(r, t), r.label) for i, (r, t) in enumerate(owners)]
-            figures["pca_states"] = _png(_scatter(
-                pts, f"PCA over the {TOP_STATES} most rewarding states of each trace", var, markers))
-            pca_views["states"] = {"explained_variance": var.tolist(), "features": list(STATE_FEATURES), "points": [
+            figures["pca_states"] = _scatter(
+                pts, f"PCA over the {TOP_STATES} most rewarding states of each trace", var, loads, markers)
+            pca_views["states"] = {"explained_variance": var.tolist(), "features": list(STATE_FEATURES),
+                                   "loadings": comps.tolist(), "top_loadings": loads, "points": [
                 {"trace": str(t.path), "run": r.label, "mechanism": _mechanism_of(r, t), "pc1": float(scores[i, 0]),
                  "pc2": float(scores[i, 1])} for i, (r, t) in enumerate(owners)]}
     data["pca"] = pca_views
 
-    # Clusters: the failures grouped by mechanism, each with a representative to open.
+    # Clusters: every failure grouped by mechanism, each with a representative to open (a traced
+    # failure if the mechanism has one, the one of largest d), and its time series around the trip.
+    traces_by_path = {(id(r), t.path.relative_to(r.path).as_posix()): t for r in runs for t in r.traces}
     clusters: dict[str, dict[str, Any]] = {}
-    for r, t in traced:
-        f = r.findings.get(str(t.path))
-        if f is None:
-            continue
-        c = clusters.setdefault(f.mechanism, {"mechanism": f.mechanism, "count": 0, "runs": set(), "best": None})
-        c["count"] += 1
-        c["runs"].add(r.label)
-        d = float(t["d_deg"].max()) if t.frames else 0.0
-        if c["best"] is None or d > c["best"][0]:
-            c["best"] = (d, str(t.path), f.evidence)
+    for r in runs:
+        for f in r.failures:
+            if f.mechanism == UNKNOWN:
+                continue
+            c = clusters.setdefault(f.mechanism, {"mechanism": f.mechanism, "count": 0, "traced": 0, "runs": set(),
+                                                  "best": None})
+            c["count"] += 1
+            c["traced"] += f.trace is not None
+            c["runs"].add(r.label)
+            key = (f.trace is not None, f.max_d_deg)
+            if c["best"] is None or key > c["best"][0]:
+                c["best"] = (key, r, f)
     cluster_list = []
-    for mech in sorted(clusters, key=lambda m: -clusters[m]["count"]):
+    for mech in sorted(clusters, key=lambda m: (-clusters[m]["count"], m)):
         c = clusters[mech]
-        d, path, evidence = c["best"]
-        cluster_list.append({"mechanism": mech, "count": c["count"], "runs": sorted(c["runs"]),
-                             "representative": path, "max_d_deg": d, "evidence": evidence,
-                             "replay": f"ast-toolkit replay {path}", "view": f"ast-toolkit view {path}"})
+        _, r, f = c["best"]
+        entry: dict[str, Any] = {
+            "mechanism": mech, "count": c["count"], "traced": c["traced"], "runs": sorted(c["runs"]),
+            "episode": f.episode, "run_label": r.label, "max_d_deg": f.max_d_deg, "oracle": f.oracle,
+            "time_s": f.time_s, "evidence": f.finding.evidence if f.finding is not None else {},
+            "representative": None, "trace_command": None, "figure": None}
+        if f.trace is None:
+            path = r.command_path(f"traces/episode-{f.episode:07d}.mcap")
+            entry["trace_command"] = f"ast-toolkit trace {r.given_dir} {f.episode}"
+        else:
+            path = r.command_path(f.trace)
+            entry["representative"] = path
+            trace = traces_by_path.get((id(r), PurePath(f.trace).as_posix()))
+            if trace is not None:
+                name = f"mechanism_{slug(mech)}"
+                series = mechanism_series(trace, f.time_s, r.scenario.monitor.threshold_deg)
+                title = f"{mech}: {r.label}, episode {f.episode}"
+                t0_label = f"{f.oracle.replace('_', ' ')} at {f.time_s:.2f} s"
+                figures[name] = mechanism_figure(series, f.time_s, title, t0_label)
+                _write_csv(data_dir / f"{name}.csv", [dict(zip(SERIES, vals, strict=True))
+                                                      for vals in zip(*(series[s] for s in SERIES), strict=True)])
+                atomic_write_text(data_dir / f"{name}.json", json.dumps({
+                    "mechanism": mech, "trace": path, "episode": f.episode, "oracle": f.oracle, "time_s": f.time_s,
+                    "window_s": [f.time_s - WINDOW_BEFORE_S, f.time_s + WINDOW_AFTER_S],
+                    "units": {"t_s": "s", "d_deg": "deg", "threshold_deg": "deg", "com_order_deg": "deg",
+                              "mon_order_deg": "deg", "u_cmd_dps": "deg/s", "com_u_dps": "deg/s",
+                              "mon_u_dps": "deg/s", "delay_ms": "ms", "com_mode": "0 FLIGHT, 1 FLARE, 2 GROUND",
+                              "mon_mode": "0 FLIGHT, 1 FLARE, 2 GROUND", "com_integrator_deg": "deg",
+                              "mon_integrator_deg": "deg"},
+                    "series": {k: v.tolist() for k, v in series.items()}}) + "\n")
+                entry["figure"] = name
+        entry["replay"] = f"ast-toolkit replay {path}"
+        entry["view"] = f"ast-toolkit view {path}"
+        cluster_list.append(entry)
     data["clusters"] = cluster_list
+    data["figures"] = {name: fig.record() for name, fig in figures.items()}
 
     # Write the data, the summary and the page.
     for name, value in data.items():
         atomic_write_text(data_dir / f"{name}.json", json.dumps(value, indent=1, default=str) + "\n")
     _write_csv(data_dir / "overview.csv", overview)
     _write_csv(data_dir / "learning_curves.csv", curves)
-    for name, png in figures.items():
-        atomic_write_bytes(data_dir / f"{name}.png", png)
-    atomic_write_text(out / "summary.md", _markdown(runs, overview, cluster_list, pca_views))
+    _write_csv(data_dir / "failures.csv", failures)
+    for name, fig in figures.items():
+        atomic_write_bytes(data_dir / f"{name}.png", fig.png)
+    atomic_write_text(out / "summary.md", _markdown(runs, overview, failures, cluster_list, pca_views))
     page = out / "index.html"
-    atomic_write_text(page, _html(runs, overview, cluster_list, pca_views, figures))
+    atomic_write_text(page, _html(runs, overview, failures, cluster_list, pca_views, figures))
     return page
 
 
@@ -356,7 +708,18 @@ def _fmt(v: Any, digits: int = 2) -> str:
     return str(v)
 
 
-def _markdown(runs, overview, clusters, pca_views) -> str:
+def _facts_note(runs: list[RunData]) -> str:
+    old = [r for r in runs if not r.has_facts]
+    if not old:
+        return ""
+    unknown = sum(1 for r in old for f in r.failures if f.mechanism == UNKNOWN)
+    return (f"{', '.join(r.label for r in old)}: this run folder predates the trip facts of episodes.csv, so its "
+            f"mechanisms come from its traces only ({unknown} failing episode(s) without a trace are "
+            "\"unknown\"; `ast-toolkit trace RUN EPISODE` re-flies one into a trace where the folder holds its "
+            "policy).")
+
+
+def _markdown(runs, overview, failures, clusters, pca_views) -> str:
     sc = runs[0].scenario
     lines = [f"# Failure report: {sc.name}", "",
              f"Monitor: trip when d > {sc.monitor.threshold_deg:g} deg for {sc.monitor.confirm_frames} frames "
@@ -364,47 +727,74 @@ def _markdown(runs, overview, clusters, pca_views) -> str:
              "## What was tested", "",
              "| run | attacker | policy | seed | episodes (budget) | simulated s | toolkit | JSBSim |",
              "|---|---|---|---|---|---|---|---|"]
-    for o in overview:
-        lines.append(f"| {o['run']} | {o['agent']} | {o['policy']} | {o['seed']} | {o['episodes']} "
-                     f"({o['budget_episodes']}) | {o['sim_seconds']:,.0f} | {o['toolkit']} | {o['jsbsim']} |")
+    for o, r in zip(overview, runs, strict=True):
+        lines.append(f"| {o['run_dir']} | {o['agent']} | {o['policy']} | {o['seed']} | {o['episodes']} "
+                     f"({_budget_text(r.info['budget'])}) | {o['sim_seconds']:,.0f} | {o['toolkit']} | {o['jsbsim']} |")
     lines += ["", "## What was found", "",
-              "| run | " + " | ".join(ORACLES) + " | best d, deg | episodes to 1st failure | sim s to 1st failure |",
-              "|---|" + "---|" * (len(ORACLES) + 3)]
+              "| run | " + " | ".join(ORACLES) + " | best d, deg | episodes to 1st trip | sim s to 1st trip "
+              "| episodes to 1st failure | sim s to 1st failure |",
+              "|---|" + "---|" * (len(ORACLES) + 5)]
     for o in overview:
-        lines.append(f"| {o['run']} | " + " | ".join(str(o[f'n_{k}']) for k in ORACLES)
-                     + f" | {o['best_max_d_deg']:.2f} | {_fmt(o['episodes_to_first_failure'])} "
+        lines.append(f"| {o['run_dir']} | " + " | ".join(str(o[f'n_{k}']) for k in ORACLES)
+                     + f" | {o['best_max_d_deg']:.2f} | {_fmt(o['episodes_to_first_trip'])} "
+                     f"| {_fmt(o['sim_s_to_first_trip'], 0)} | {_fmt(o['episodes_to_first_failure'])} "
                      f"| {_fmt(o['sim_s_to_first_failure'], 0)} |")
-    lines += ["", "## Failure mechanisms", ""]
+    lines += ["", "Episodes are counted in candidate order up to and including the first valid episode with a "
+              "monitor trip (or with any failure oracle); simulated seconds are summed over the same episodes.",
+              "", "## Failure mechanisms", ""]
+    note = _facts_note(runs)
+    if note:
+        lines += [note, ""]
     if not clusters:
-        lines.append("No traced failure.")
+        lines.append("No failure.")
     for c in clusters:
-        lines += [f"### {c['mechanism']}: {c['count']} failure(s)", "", f"{_explain(c['mechanism'])}.", "",
-                  f"Representative (largest d, {c['max_d_deg']:.2f} deg): `{c['representative']}`", "",
-                  f"Evidence: {_evidence_text(c['evidence'])}", "", "```", c["replay"], c["view"], "```", ""]
-    lines += ["## PCA views", ""]
+        lines += [f"### {c['mechanism']}: {c['count']} failure(s), {c['traced']} traced", "",
+                  f"{_explain(c['mechanism'])}.", "",
+                  f"Representative (largest d, {c['max_d_deg']:.2f} deg): episode {c['episode']} of {c['run_label']}"
+                  + (f", `{c['representative']}`" if c["representative"] else " (not traced)"), "",
+                  f"Evidence: {_evidence_text(c['evidence'])}", "", "```"]
+        if c["trace_command"]:
+            lines.append(c["trace_command"])
+        lines += [c["replay"], c["view"], "```", ""]
+    lines += ["## Failing episodes", "", "Commands are run from the folder each campaign was started in.", "",
+              "| run | episode | seed | time, s | oracle | mechanism | trace |", "|---|---|---|---|---|---|---|"]
+    for f in failures:
+        lines.append(f"| {f['run']} | {f['episode']} | {f['seed']} | {f['time_s']:.2f} | {f['oracle']} "
+                     f"| {f['mechanism']} | " + (f"`{f['trace']}`" if f["trace"] else f"`{f['trace_command']}`")
+                     + " |")
+    lines += ["", "## PCA views", ""]
     for key, title in (("spectra", "action spectra"), ("states", f"{TOP_STATES} most rewarding states")):
         v = pca_views.get(key)
-        lines.append(f"- {title}: " + ("not enough traces" if v is None else
-                     f"PC1 {v['explained_variance'][0]:.0%}, PC2 {v['explained_variance'][1]:.0%} of the variance"))
+        if v is None:
+            lines.append(f"- {title}: not enough traces")
+            continue
+        lines.append(f"- {title}: PC1 {v['explained_variance'][0]:.0%} ({loading_text(v['top_loadings'][0])}), "
+                     f"PC2 {v['explained_variance'][1]:.0%} ({loading_text(v['top_loadings'][1])}) of the variance")
     return "\n".join(lines) + "\n"
 
 
-_CSS = """body{font-family:sans-serif;max-width:1000px;margin:2em auto;color:#222;line-height:1.4}
-table{border-collapse:collapse;margin:1em 0;font-size:90%}td,th{border:1px solid #ccc;padding:4px 8px;text-align:left}
-th{background:#f3f3f3}code,pre{background:#f6f6f6;padding:2px 4px}pre{padding:8px;overflow-x:auto}
-.fig{display:inline-block;margin:0.5em;vertical-align:top}h2{border-bottom:1px solid #ddd;padding-bottom:4px}
-.mech{border-left:6px solid #999;padding-left:10px;margin:1em 0}"""
+_CSS = """body{font-family:sans-serif;font-size:16px;max-width:1000px;margin:2em auto;padding:0 8px;color:#222;
+line-height:1.4}table{border-collapse:collapse;margin:1em 0;font-size:14px}
+td,th{border:1px solid #ccc;padding:4px 8px;text-align:left}th{background:#f3f3f3;position:sticky;top:0}
+code,pre{background:#f6f6f6;padding:2px 4px}pre{padding:8px;overflow-x:auto}
+.fig{margin:0.5em 0}.fig img{max-width:100%;height:auto}h2{border-bottom:1px solid #ddd;padding-bottom:4px}
+.mech{border-left:6px solid #999;padding-left:10px;margin:1em 0}.scroll{max-height:32em;overflow-y:auto}
+.note{background:#fff6dd;padding:6px 10px}"""
 
 
-def _img(figures: dict[str, bytes], name: str, alt: str) -> str:
+def _img(figures: dict[str, Figure], name: str, alt: str) -> str:
     if name not in figures:
         return f"<p><em>{html.escape(alt)}: not enough traces for this view.</em></p>"
-    b64 = base64.b64encode(figures[name]).decode("ascii")
-    return f'<div class="fig"><img alt="{html.escape(alt)}" src="data:image/png;base64,{b64}"></div>'
+    fig = figures[name]
+    b64 = base64.b64encode(fig.png).decode("ascii")
+    return (f'<div class="fig"><img alt="{html.escape(alt)}" style="width:{fig.css_width_px}px" '
+            f'src="data:image/png;base64,{b64}"></div>')
 
 
-def _html(runs, overview, clusters, pca_views, figures) -> str:
-    e = html.escape
+def _html(runs, overview, failures, clusters, pca_views, figures) -> str:
+    def e(value: Any) -> str:  # every value read from a file goes through here
+        return html.escape(str(value), quote=True)
+
     sc = runs[0].scenario
     parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Failure report: {e(sc.name)}</title>"
              f"<style>{_CSS}</style></head><body>",
@@ -415,40 +805,66 @@ def _html(runs, overview, clusters, pca_views, figures) -> str:
              f"{sc.fcc.frame_s * 1000:g} ms; MON samples up to {sc.fcc.max_delay_s * 1000:g} ms after COM.</p>",
              "<h2>What was tested</h2><table><tr><th>run</th><th>attacker</th><th>policy</th><th>seed</th>"
              "<th>episodes (budget)</th><th>simulated s</th><th>traces</th><th>toolkit</th><th>JSBSim</th></tr>"]
-    for o in overview:
-        parts.append(f"<tr><td>{e(o['run'])}</td><td>{e(o['agent'])}</td><td>{e(o['policy'])}</td><td>{o['seed']}</td>"
-                     f"<td>{o['episodes']} ({o['budget_episodes']})</td><td>{o['sim_seconds']:,.0f}</td>"
-                     f"<td>{o['traces']}</td><td>{e(o['toolkit'])}</td><td>{e(o['jsbsim'])}</td></tr>")
+    for o, r in zip(overview, runs, strict=True):
+        parts.append(f"<tr><td>{e(o['run_dir'])}</td><td>{e(o['agent'])}</td><td>{e(o['policy'])}</td>"
+                     f"<td>{e(o['seed'])}</td><td>{e(o['episodes'])} ({e(_budget_text(r.info['budget']))})</td>"
+                     f"<td>{e(_fmt(float(o['sim_seconds']), 0))}</td><td>{e(o['traces'])}</td><td>{e(o['toolkit'])}</td>"
+                     f"<td>{e(o['jsbsim'])}</td></tr>")
     parts.append("</table><h2>What was found</h2><table><tr><th>run</th>"
-                 + "".join(f"<th>{e(o)}</th>" for o in ORACLES)
-                 + "<th>best d, deg</th><th>episodes to 1st failure</th><th>sim s to 1st failure</th></tr>")
+                 + "".join(f"<th>{e(o.replace('_', ' '))}</th>" for o in ORACLES)
+                 + "<th>best d, deg</th><th>episodes to 1st trip</th><th>sim s to 1st trip</th>"
+                 "<th>episodes to 1st failure</th><th>sim s to 1st failure</th></tr>")
     for o in overview:
-        parts.append(f"<tr><td>{e(o['run'])}</td>" + "".join(f"<td>{o[f'n_{k}']}</td>" for k in ORACLES)
-                     + f"<td>{o['best_max_d_deg']:.2f}</td><td>{_fmt(o['episodes_to_first_failure'])}</td>"
-                     f"<td>{_fmt(o['sim_s_to_first_failure'], 0)}</td></tr>")
-    parts.append("</table>")
+        parts.append(f"<tr><td>{e(o['run_dir'])}</td>" + "".join(f"<td>{e(o[f'n_{k}'])}</td>" for k in ORACLES)
+                     + f"<td>{o['best_max_d_deg']:.2f}</td><td>{e(_fmt(o['episodes_to_first_trip']))}</td>"
+                     f"<td>{e(_fmt(o['sim_s_to_first_trip'], 0))}</td><td>{e(_fmt(o['episodes_to_first_failure']))}"
+                     f"</td><td>{e(_fmt(o['sim_s_to_first_failure'], 0))}</td></tr>")
+    parts.append("</table><p>Episodes are counted in candidate order up to and including the first valid episode "
+                 "with a monitor trip (or with any failure oracle); simulated seconds are summed over the same "
+                 "episodes. Invalid episodes (simulation faults) are never failures.</p>")
     parts.append(_img(figures, "oracle_counts", "episodes per oracle"))
     parts.append(_img(figures, "learning_curves", "learning curves"))
-    parts.append(f"<h2>Failure mechanisms</h2><p>{sum(c['count'] for c in clusters)} traced failure(s) in "
-                 f"{len(clusters)} cluster(s), named by the rules of <code>ast_toolkit/analysis/mechanism.py"
-                 "</code>.</p>")
+    n_fail = len(failures)
+    parts.append(f"<h2>Failure mechanisms</h2><p>{n_fail} failing episode(s), each named by the rules of "
+                 "<code>ast_toolkit/analysis/mechanism.py</code> from the facts at its trip, in "
+                 f"{len(clusters)} mechanism(s). Commands are run from the folder the campaign was started in.</p>")
+    note = _facts_note(runs)
+    if note:
+        parts.append(f"<p class='note'>{e(note)}</p>")
     for c in clusters:
         color = COLORS.get(c["mechanism"], COLORS["other"])
-        parts.append(f"<div class='mech' style='border-color:{color}'><h3>{e(c['mechanism'])}: {c['count']} "
-                     f"failure(s)</h3><p><em>{e(_explain(c['mechanism']))}.</em></p>"
-                     f"<p>Representative (largest d, {c['max_d_deg']:.2f}&deg;): "
-                     f"<code>{e(c['representative'])}</code><br>Evidence: {e(_evidence_text(c['evidence']))}</p>"
-                     f"<pre>{e(c['replay'])}\n{e(c['view'])}</pre></div>")
+        rep = (f"<code>{e(c['representative'])}</code>" if c["representative"] else
+               "not traced: re-fly it into a trace with the first command")
+        cmds = "\n".join(x for x in (c["trace_command"], c["replay"], c["view"]) if x)
+        parts.append(f"<div class='mech' style='border-color:{color}'><h3>{e(c['mechanism'])}: {e(c['count'])} "
+                     f"failure(s), {e(c['traced'])} traced</h3><p><em>{e(_explain(c['mechanism']))}.</em></p>"
+                     f"<p>Representative (largest d, {c['max_d_deg']:.2f}&deg;): episode {e(c['episode'])} of "
+                     f"{e(c['run_label'])}, {rep}<br>Evidence: {e(_evidence_text(c['evidence']))}</p>"
+                     f"<pre>{e(cmds)}</pre>")
+        if c["figure"]:
+            parts.append(_img(figures, c["figure"], f"{c['mechanism']}: the representative around its "
+                              f"{c['oracle'].replace('_', ' ')}"))
+        parts.append("</div>")
+    parts.append("<h2>Failing episodes</h2><div class='scroll'><table><tr><th>run</th><th>episode</th><th>seed</th>"
+                 "<th>time, s</th><th>oracle</th><th>mechanism</th><th>trace, or the command that makes one</th></tr>")
+    for f in failures:
+        where = f"<code>{e(f['trace'])}</code>" if f["trace"] else f"<code>{e(f['trace_command'])}</code>"
+        parts.append(f"<tr><td>{e(f['run'])}</td><td>{e(f['episode'])}</td><td>{e(f['seed'])}</td>"
+                     f"<td>{f['time_s']:.2f}</td><td>{e(f['oracle'].replace('_', ' '))}</td><td>{e(f['mechanism'])}"
+                     f"</td><td>{where}</td></tr>")
+    parts.append("</table></div><p>All of them, with their maximum d, are in <code>data/failures.csv</code>.</p>")
     parts.append("<h2>PCA views</h2><p>One point per saved episode (action spectra) and twenty per saved "
                  "episode (its frames of largest d), coloured by the mechanism of its failure; episodes saved "
                  "as the best of a generation without failing are grey. Points close together attacked the "
-                 "same way.</p>")
+                 "same way. The axes name the largest loadings of each component (on standardised "
+                 "features).</p>")
     for key, name, alt in (("spectra", "pca_spectra", "PCA over the action spectra"),
                            ("states", "pca_states", f"PCA over the {TOP_STATES} most rewarding states")):
         v = pca_views.get(key)
         if v is not None:
-            parts.append(f"<p>{e(alt)}: PC1 explains {v['explained_variance'][0]:.0%}, PC2 "
-                         f"{v['explained_variance'][1]:.0%} of the variance.</p>")
+            parts.append(f"<p>{e(alt)}: PC1 explains {v['explained_variance'][0]:.0%} of the variance, driven by "
+                         f"{e(loading_text(v['top_loadings'][0]))}; PC2 {v['explained_variance'][1]:.0%}, by "
+                         f"{e(loading_text(v['top_loadings'][1]))}.</p>")
         parts.append(_img(figures, name, alt))
     parts.append("<p>The data behind every figure is in <code>data/</code> beside this page.</p></body></html>")
     return "\n".join(parts)
