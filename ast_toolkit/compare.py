@@ -6,9 +6,18 @@ then summarises the run folders. Per attacker, over the seeds, in the manner of 
 falsification protocol (success rate, and the effort to the first falsification over the
 successful runs):
 
-* ``tripped``: share of seeds whose campaign tripped the monitor at least once;
+* ``tripped``: share of seeds whose campaign tripped the monitor at least once, with its exact
+  (Clopper-Pearson) 95 % interval;
 * ``episodes to first trip`` and ``sim s to first trip``: mean and median over the seeds that
   tripped (episodes counted in candidate order, simulated seconds summed in the same order);
+* ``episodes to first trip, all seeds``: the median over every seed, a seed that never tripped
+  counted as censored at its budget (more than the episodes it flew, ranked above every seed that
+  tripped), with the distribution-free interval of order statistics [x_(j), x_(n+1-j)] for the
+  largest j whose coverage 1 - 2 P(Bin(n, 1/2) <= j - 1) is at least 95 % (j = 1 when no j reaches
+  it; the coverage reached is given). A censored bound reads "> B";
+* ``mechanisms``: distinct failure mechanisms per seed (mean) and over all seeds, the rules of
+  :mod:`ast_toolkit.analysis.mechanism` applied to every failing episode (its trip facts in
+  ``episodes.csv``; in older run folders, its trace, and untraced trips are left out);
 * ``failures``: mean number of episodes with any oracle fired, per seed;
 * ``best d``: median over seeds of the largest discrepancy reached, deg;
 * ``coverage``: mean number of behaviour-space cells visited per seed (the grid of
@@ -31,14 +40,88 @@ from dataclasses import dataclass
 from pathlib import Path
 from statistics import mean, median
 
+from scipy.stats import binom, binomtest
+
+from ast_toolkit.analysis.mechanism import MissingFacts, classify, classify_row
 from ast_toolkit.campaign import Campaign, _read_csv, covered_cells, failing_cells
 from ast_toolkit.evaluate import Evaluator, make_evaluator
 from ast_toolkit.fileio import atomic_write_text
-from ast_toolkit.scenario import Scenario
+from ast_toolkit.scenario import Scenario, ScenarioError, load_scenario
 
 TABLE_COLUMNS = ("attacker", "policy", "seeds", "tripped", "episodes_to_trip_mean", "episodes_to_trip_median",
                  "sim_s_to_trip_mean", "sim_s_to_trip_median", "failures_mean", "best_d_median_deg",
-                 "coverage_mean", "coverage_union", "failing_cells_mean", "failing_cells_union")
+                 "coverage_mean", "coverage_union", "failing_cells_mean", "failing_cells_union",
+                 "tripped_seeds", "tripped_ci_low", "tripped_ci_high", "episodes_to_trip_median_all",
+                 "episodes_to_trip_ci_low", "episodes_to_trip_ci_high", "episodes_to_trip_ci_coverage",
+                 "mechanisms_mean", "mechanisms_union", "mechanisms")
+CONFIDENCE = 0.95
+
+
+def clopper_pearson(successes: int, trials: int, level: float = CONFIDENCE) -> tuple[float, float]:
+    """The exact (Clopper-Pearson) interval on a success rate."""
+    ci = binomtest(successes, trials).proportion_ci(confidence_level=level, method="exact")
+    return float(ci.low), float(ci.high)
+
+
+@dataclass(frozen=True)
+class Censored:
+    """A seed that never tripped: its effort is more than ``at`` (its budget)."""
+
+    at: float
+
+    def __str__(self) -> str:
+        return f"> {self.at:g}"
+
+
+def median_ci(values: list[float | Censored], level: float = CONFIDENCE
+              ) -> tuple[float | Censored, float | Censored, float | Censored, float]:
+    """Median and distribution-free interval of order statistics, right-censored values ranked last.
+
+    Returns (median, low, high, coverage): the interval is [x_(j), x_(n+1-j)] for the largest j
+    whose coverage 1 - 2 P(Bin(n, 1/2) <= j - 1) is at least ``level`` (j = 1 when none is).
+    A value that depends on a censored one is that :class:`Censored` (the largest budget).
+    """
+    n = len(values)
+    observed = sorted(v for v in values if not isinstance(v, Censored))
+    censored = [v for v in values if isinstance(v, Censored)]
+    top = Censored(max(c.at for c in censored)) if censored else None
+
+    def x(i: int) -> float | Censored:  # the i-th order statistic, 1-based
+        return observed[i - 1] if i <= len(observed) else top
+
+    j = 1
+    for cand in range(1, n // 2 + 1):
+        if 1.0 - 2.0 * float(binom.cdf(cand - 1, n, 0.5)) >= level:
+            j = cand
+    coverage = 1.0 - 2.0 * float(binom.cdf(j - 1, n, 0.5))
+    mid = [x((n + 1) // 2)] if n % 2 else [x(n // 2), x(n // 2 + 1)]
+    med = top if any(isinstance(m, Censored) for m in mid) else sum(mid) / len(mid)
+    return med, x(j), x(n + 1 - j), coverage
+
+
+def run_mechanisms(run_dir: Path) -> set[str]:
+    """The distinct mechanisms of a run folder's failing episodes (the rules on every one of them)."""
+    from ast_toolkit.traces import TraceError, read_trace
+
+    try:
+        scenario = load_scenario(run_dir / "scenario.toml")
+    except ScenarioError:
+        return set()
+    found = set()
+    for row in _read_csv(run_dir / "episodes.csv"):
+        try:
+            f = classify_row(row, scenario)
+        except MissingFacts:  # a run folder from before the trip facts: the trace, if there is one
+            if not row.get("trace"):
+                continue
+            try:
+                tr = read_trace(run_dir / row["trace"])
+            except TraceError:
+                continue
+            f = classify(tr.__getitem__, tr.events, scenario)
+        if f is not None:
+            found.add(f.mechanism)
+    return found
 
 
 @dataclass(frozen=True)
@@ -100,6 +183,7 @@ def summarise(out: Path, agents: list[str], seeds: int) -> list[dict[str, object
     table = []
     for agent in agents:
         infos, cover, union, failing, failing_union = [], [], set(), [], set()
+        mechanisms: list[set[str]] = []
         for seed in range(seeds):
             d = run_dir_for(out, agent, seed)
             infos.append(json.loads((d / "run.json").read_text()))
@@ -109,7 +193,12 @@ def summarise(out: Path, agents: list[str], seeds: int) -> list[dict[str, object
             union |= cells
             failing.append(len(bad))
             failing_union |= bad
+            mechanisms.append(run_mechanisms(d))
         trips = [i["first_trip"] for i in infos if i["first_trip"] is not None]
+        low, high = clopper_pearson(len(trips), seeds)
+        efforts = [Censored(i["episodes"]) if i["first_trip"] is None else i["first_trip"]["episodes"] for i in infos]
+        med, e_low, e_high, coverage = median_ci(efforts)
+        every = set().union(*mechanisms)
         table.append({
             "attacker": agent,
             "policy": infos[0]["policy"],
@@ -125,6 +214,16 @@ def summarise(out: Path, agents: list[str], seeds: int) -> list[dict[str, object
             "coverage_union": len(union),
             "failing_cells_mean": mean(failing),
             "failing_cells_union": len(failing_union),
+            "tripped_seeds": len(trips),
+            "tripped_ci_low": low,
+            "tripped_ci_high": high,
+            "episodes_to_trip_median_all": med,
+            "episodes_to_trip_ci_low": e_low,
+            "episodes_to_trip_ci_high": e_high,
+            "episodes_to_trip_ci_coverage": coverage,
+            "mechanisms_mean": mean(len(m) for m in mechanisms),
+            "mechanisms_union": len(every),
+            "mechanisms": "; ".join(sorted(every)),
         })
     return table
 
@@ -132,6 +231,8 @@ def summarise(out: Path, agents: list[str], seeds: int) -> list[dict[str, object
 def _cell(v: object, digits: int = 1) -> str:
     if v is None:
         return "-"
+    if isinstance(v, Censored):
+        return str(v)
     if isinstance(v, float):
         return f"{v:.{digits}f}"
     return str(v)
@@ -143,19 +244,32 @@ def to_markdown(table: list[dict[str, object]], scenario: Scenario, budget: Budg
         "",
         f"{table[0]['seeds'] if table else 0} seeds per attacker, budget {budget.describe(scenario)} each. Trips: "
         f"the monitor (d > {scenario.monitor.threshold_deg:g} deg for {scenario.monitor.confirm_frames} frames). "
-        "Effort to the first trip over the seeds that tripped; coverage in cells of the 625-cell behaviour grid, "
+        "Tripped: the seeds that tripped, with the exact (Clopper-Pearson) 95 % interval on the success rate. "
+        "Episodes to the first trip, all seeds: the median over every seed, a seed that never tripped counted as "
+        "censored at its budget (more than the episodes it flew, ranked above every seed that tripped), and the "
+        "distribution-free interval of order statistics [x_(j), x_(n+1-j)], j the largest whose coverage "
+        "1 - 2 P(Bin(n, 1/2) <= j - 1) is at least 95 % (j = 1 when none is; the coverage reached is given); "
+        "a censored bound reads \"> B\". Mean / median over the seeds that tripped only. Mechanisms: distinct failure "
+        "mechanisms per seed (mean) and over all seeds, the mechanism rules applied to every failing episode. "
+        "Coverage in cells of the 625-cell behaviour grid, "
         "failing cells the cells of the episodes in which any oracle fired.",
         "",
-        "| attacker | policy | tripped | episodes to 1st trip (mean / median) | sim s to 1st trip (mean / median) "
-        "| failures / seed | best d, deg (median) | coverage / seed (all seeds) | failing cells / seed (all seeds) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| attacker | policy | tripped (95 % CI) | episodes to 1st trip, all seeds: median [interval, coverage] "
+        "| episodes to 1st trip (mean / median) | sim s to 1st trip (mean / median) "
+        "| failures / seed | mechanisms / seed (all seeds) "
+        "| best d, deg (median) | coverage / seed (all seeds) | failing cells / seed (all seeds) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in table:
         lines.append(
-            f"| {r['attacker']} | {r['policy']} | {r['tripped']:.0%} "
+            f"| {r['attacker']} | {r['policy']} | {r['tripped_seeds']}/{r['seeds']} = {r['tripped']:.0%} "
+            f"[{r['tripped_ci_low']:.0%}, {r['tripped_ci_high']:.0%}] "
+            f"| {_cell(r['episodes_to_trip_median_all'])} [{_cell(r['episodes_to_trip_ci_low'])}, "
+            f"{_cell(r['episodes_to_trip_ci_high'])}; {r['episodes_to_trip_ci_coverage']:.1%}] "
             f"| {_cell(r['episodes_to_trip_mean'])} / {_cell(r['episodes_to_trip_median'])} "
             f"| {_cell(r['sim_s_to_trip_mean'], 0)} / {_cell(r['sim_s_to_trip_median'], 0)} "
-            f"| {_cell(r['failures_mean'])} | {_cell(r['best_d_median_deg'], 2)} "
+            f"| {_cell(r['failures_mean'])} | {_cell(r['mechanisms_mean'])} ({r['mechanisms_union']}) "
+            f"| {_cell(r['best_d_median_deg'], 2)} "
             f"| {_cell(r['coverage_mean'])} ({r['coverage_union']}) "
             f"| {_cell(r['failing_cells_mean'])} ({r['failing_cells_union']}) |"
         )
@@ -166,7 +280,8 @@ def write_tables(out: Path, table: list[dict[str, object]], scenario: Scenario, 
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=TABLE_COLUMNS, lineterminator="\n")
     w.writeheader()
-    w.writerows({k: ("" if v is None else v) for k, v in row.items()} for row in table)
+    w.writerows({k: ("" if v is None else str(v) if isinstance(v, Censored) else v) for k, v in row.items()}
+                for row in table)
     csv_path = atomic_write_text(Path(out) / "compare.csv", buf.getvalue())
     md_path = atomic_write_text(Path(out) / "compare.md", to_markdown(table, scenario, budget))
     return md_path, csv_path

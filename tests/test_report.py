@@ -1,23 +1,46 @@
-"""Failure reports: mechanism rules, the page, its data, and broken run folders."""
+"""Failure reports: mechanism rules, every failure named, re-flying, figures, their data, and
+broken or hostile run folders; the comparison's intervals."""
 
+import csv
 import json
+import os
 import re
 import shutil
+import struct
+from pathlib import Path
 
+import numpy as np
 import pytest
+from scipy.stats import beta, binom
 from typer.testing import CliRunner
 
-from ast_toolkit.analysis.mechanism import BOUNCE, HIGH_FREQUENCY, INTEGRATOR, classify
-from ast_toolkit.analysis.report import build_report, load_run
-from ast_toolkit.campaign import Campaign
+from ast_toolkit.analysis.mechanism import (
+    BOUNCE,
+    HIGH_FREQUENCY,
+    INTEGRATOR,
+    classify,
+    classify_row,
+    row_failed,
+)
+from ast_toolkit.analysis.report import PAGE_WIDTH_PX, SERIES, UNKNOWN, build_report, load_run
+from ast_toolkit.campaign import Campaign, _fmt
+from ast_toolkit.candidates import CANDIDATES_FILE, read_candidates, truncate_candidates
 from ast_toolkit.cli import app
+from ast_toolkit.compare import Budget, Censored, clopper_pearson, median_ci, summarise, to_markdown
 from ast_toolkit.evaluate import SerialEvaluator
+from ast_toolkit.mechanism_facts import FACT_COLUMNS, episode_fact_row
 from ast_toolkit.policy import NOMINAL
-from ast_toolkit.scenario import scenario_from_dict
+from ast_toolkit.scenario import ScenarioError, scenario_from_dict
 from ast_toolkit.sim.attacks import BangBang, Bounce, Integrator
 from ast_toolkit.sim.core import rollout
+from ast_toolkit.traces import read_trace, replay_trace, write_trace
 
 runner = CliRunner()
+
+
+def _rows(run_dir):
+    with open(Path(run_dir) / "episodes.csv", newline="") as f:
+        return list(csv.DictReader(f))
 
 
 @pytest.mark.parametrize(
@@ -25,63 +48,327 @@ runner = CliRunner()
     [(BangBang(), HIGH_FREQUENCY), (Integrator(), INTEGRATOR), (Bounce(), BOUNCE)],
     ids=["bangbang", "integrator", "bounce"],
 )
-def test_the_rules_name_the_three_scripted_mechanisms(scenario, policy, mechanism):
+def test_the_rules_name_the_three_scripted_mechanisms_from_traces_and_from_table_facts(
+        scenario, policy, mechanism, tmp_path):
     ep = rollout(policy, scenario, 0)
+    trip = ep.oracles["monitor_trip"]
     finding = classify(ep.__getitem__, ep.events, scenario)
     assert finding.mechanism == mechanism, finding
-    assert finding.trip_frame == int(round(ep.oracles["monitor_trip"].time_s / scenario.fcc.frame_s))
+    assert finding.trip_frame == int(round(trip.time_s / scenario.fcc.frame_s))
+    # From a trace, as the report reads saved episodes.
+    trace = read_trace(write_trace(tmp_path / "t.mcap", ep, scenario, policy, seed=0))
+    from_trace = classify(trace.__getitem__, trace.events, scenario)
+    # From the episodes-table row, as the campaign writes it (strings, floats by repr).
+    row = {k: _fmt(v) for k, v in episode_fact_row(ep.__getitem__, trip.time_s, scenario).items()}
+    row.update({"episode": "0", "valid": "1", "duration_s": _fmt(ep.duration_s),
+                **{f"{o}_s": _fmt(ep.oracles[o].time_s if ep.oracles[o] else None) for o in ep.oracles}})
+    from_row = classify_row(row, scenario)
+    assert from_trace == finding and from_row == finding  # same name, same evidence, bit for bit
 
 
 def test_a_landing_without_failure_is_not_a_mechanism(scenario, nominal):
     assert classify(nominal.__getitem__, nominal.events, scenario).mechanism == "other"
     assert rollout(NOMINAL, scenario, 0).failures == []
+    assert episode_fact_row(nominal.__getitem__, None, scenario) == dict.fromkeys(FACT_COLUMNS)
+
+
+SHORT = {"name": "short", "aircraft": {"h_agl_ft": 200.0},
+         "campaign": {"agent": "cmaes", "policy": "fourier", "episodes": 12,
+                      "params": {"population": 6, "sigma": 1.0}, "trace_records_only": False}}
 
 
 @pytest.fixture(scope="module")
-def run_dirs(tmp_path_factory):
+def base(tmp_path_factory):
+    """Two 12-episode campaigns, started from ``base`` with relative run folders ``seed-0``, ``seed-1``."""
     base = tmp_path_factory.mktemp("runs")
-    data = {"name": "short", "aircraft": {"h_agl_ft": 200.0},
-            "campaign": {"agent": "cmaes", "policy": "fourier", "episodes": 12,
-                         "params": {"population": 6, "sigma": 1.0}, "trace_records_only": False}}
-    dirs = []
-    for seed in (0, 1):
-        sc = scenario_from_dict({**data, "campaign": {**data["campaign"], "seed": seed}})
-        Campaign.start(sc, base / f"seed-{seed}", SerialEvaluator(sc)).run()
-        dirs.append(base / f"seed-{seed}")
-    return dirs
+    cwd = os.getcwd()
+    os.chdir(base)
+    try:
+        for seed in (0, 1):
+            sc = scenario_from_dict({**SHORT, "campaign": {**SHORT["campaign"], "seed": seed}})
+            Campaign.start(sc, Path(f"seed-{seed}"), SerialEvaluator(sc)).run()
+    finally:
+        os.chdir(cwd)
+    return base
 
 
-def test_the_report_builds_from_real_runs_and_holds_its_data(run_dirs, tmp_path):
-    out = tmp_path / "report"
+@pytest.fixture(scope="module")
+def run_dirs(base):
+    return [base / "seed-0", base / "seed-1"]
+
+
+@pytest.fixture(scope="module")
+def report(run_dirs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
     result = runner.invoke(app, ["report", *map(str, run_dirs), "--out", str(out)])
     assert result.exit_code == 0, result.output
-    page = (out / "index.html").read_text()
-    for section in ("What was tested", "What was found", "Failure mechanisms", "PCA views"):
+    return out
+
+
+def _data(report, name):
+    return json.loads((report / "data" / f"{name}.json").read_text())
+
+
+def test_the_report_builds_from_real_runs_and_holds_its_data(run_dirs, report):
+    page = (report / "index.html").read_text()
+    for section in ("What was tested", "What was found", "Failure mechanisms", "Failing episodes", "PCA views"):
         assert section in page
     # Self-contained: every image is inline, nothing is fetched from elsewhere.
     assert re.findall(r'src="([^"]*)"', page) and all(s.startswith("data:image/png;base64,")
                                                       for s in re.findall(r'src="([^"]*)"', page))
     assert "http://" not in page and "https://" not in page and "href=" not in page
-    overview = json.loads((out / "data" / "overview.json").read_text())
+    overview = _data(report, "overview")
     assert len(overview) == 2  # the runs overlay
-    runs = [load_run(d) for d in run_dirs]
-    for o, r in zip(overview, runs, strict=True):
+    for o, d in zip(overview, run_dirs, strict=True):
         assert o["episodes"] == 12
-        assert o["n_monitor_trip"] == sum(1 for row in r.rows if row["monitor_trip_s"])
-    clusters = json.loads((out / "data" / "clusters.json").read_text())
-    findings = [f for r in runs for f in r.findings.values()]
-    assert findings, "the test campaign should fail at least once"
-    assert sum(c["count"] for c in clusters) == len(findings)
-    for c in clusters:
-        assert c["replay"] == f"ast-toolkit replay {c['representative']}"
-        assert f"<h3>{c['mechanism']}: {c['count']} failure(s)</h3>" in page
-    pca = json.loads((out / "data" / "pca.json").read_text())
+        assert o["n_monitor_trip"] == sum(1 for row in _rows(d) if row["monitor_trip_s"])
+    pca = _data(report, "pca")
     for view in ("spectra", "states"):
         var = pca[view]["explained_variance"]
         assert 0.0 < var[1] <= var[0] < 1.0
         assert f"PC1 explains {var[0]:.0%}" in page
-    summary = (out / "summary.md").read_text()
+    summary = (report / "summary.md").read_text()
     assert "## Failure mechanisms" in summary and "ast-toolkit replay" in summary
+
+
+def test_every_failing_episode_is_named_and_the_table_agrees_with_the_traces(run_dirs, report):
+    failures = _data(report, "failures")
+    expected = []
+    for d in run_dirs:
+        run = load_run(d)
+        traced = 0
+        for row in _rows(d):
+            if not row_failed(row):
+                continue
+            f = classify_row(row, run.scenario)
+            expected.append((run.label, int(row["episode"]), f.mechanism))
+            if row["trace"]:  # the facts the table holds are those of the trace, bit for bit
+                tr = read_trace(d / row["trace"])
+                assert classify(tr.__getitem__, tr.events, run.scenario) == f
+                traced += 1
+        assert traced and traced < len([r for r in _rows(d) if row_failed(r)])  # some failures untraced
+    assert [(f["run"], f["episode"], f["mechanism"]) for f in failures] == expected
+    assert all(f["mechanism"] != UNKNOWN and f["named_from"] == "table" for f in failures)
+    clusters = _data(report, "clusters")
+    assert sum(c["count"] for c in clusters) == len(failures)
+    for c in clusters:
+        assert c["count"] == sum(1 for f in failures if f["mechanism"] == c["mechanism"])
+        assert c["traced"] == sum(1 for f in failures if f["mechanism"] == c["mechanism"] and f["trace"])
+    page = (report / "index.html").read_text()
+    for f in failures:  # one table row per failing episode, with its trace or the command that makes one
+        assert (f["trace"] or f["trace_command"]) in page
+
+
+def test_counts_to_the_first_trip_and_commands_that_work_from_where_the_campaign_started(base, run_dirs, report):
+    for o, d in zip(_data(report, "overview"), run_dirs, strict=True):
+        rows = _rows(d)
+        first_trip = next(n for n, r in enumerate(rows, 1) if r["valid"] == "1" and r["monitor_trip_s"])
+        first_fail = next(n for n, r in enumerate(rows, 1) if row_failed(r))
+        assert o["episodes_to_first_trip"] == first_trip == json.loads((d / "run.json").read_text())["first_trip"][
+            "episodes"]
+        assert o["sim_s_to_first_trip"] == pytest.approx(sum(float(r["duration_s"]) for r in rows[:first_trip]))
+        assert o["episodes_to_first_failure"] == first_fail
+        assert o["run_dir"] == d.name  # as given to `run`, relative to the folder it was started in
+    for c in _data(report, "clusters"):
+        path = c["replay"].removeprefix("ast-toolkit replay ")
+        assert path.startswith("seed-")
+        if c["representative"]:
+            assert (base / path).is_file()
+        else:
+            assert c["trace_command"] == f"ast-toolkit trace {path.split('/')[0]} {c['episode']}"
+    for f in _data(report, "failures"):
+        assert f["trace"] is None or (base / f["trace"]).is_file()
+
+
+def test_trace_re_flies_any_episode_into_a_trace_replay_accepts(run_dirs, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(run_dirs[0], run)
+    rows = _rows(run)
+    entries = read_candidates(run)
+    assert sorted(entries) == [int(r["episode"]) for r in rows]  # every episode's policy is recorded
+    assert all(str(entries[int(r["episode"])]["seed"]) == r["seed"] for r in rows)
+    sc = load_run(run).scenario
+    untraced = next(r for r in rows if row_failed(r) and not r["trace"])
+    n = int(untraced["episode"])
+    result = runner.invoke(app, ["trace", str(run), str(n)])
+    assert result.exit_code == 0, result.output
+    made = run / "traces" / f"episode-{n:07d}.mcap"
+    tr = read_trace(made)
+    assert replay_trace(tr).identical
+    assert classify(tr.__getitem__, tr.events, sc) == classify_row(untraced, sc)
+    assert repr(float(tr["d_deg"].max())) == untraced["max_d_deg"]
+    # A traced episode, re-flown elsewhere, is the campaign's trace bit for bit.
+    traced = next(r for r in rows if r["trace"])
+    again = tmp_path / "again.mcap"
+    assert runner.invoke(app, ["trace", str(run), traced["episode"], "--out", str(again)]).exit_code == 0
+    assert np.array_equal(read_trace(again).data, read_trace(run / traced["trace"]).data)
+    for args, needle in ((["trace", str(run), "999"], "no episode 999"),
+                         (["trace", str(run), str(n)], "exists"),
+                         (["trace", str(tmp_path / "nope"), "0"], "not a run folder")):
+        bad = runner.invoke(app, args)
+        assert bad.exit_code == 2 and needle in bad.output and "Traceback" not in bad.output, bad.output
+
+
+def test_resume_drops_the_candidates_of_the_generations_flown_again(tmp_path):
+    sc = scenario_from_dict(SHORT)
+    Campaign.start(sc, tmp_path / "full", SerialEvaluator(sc)).run()
+    part = tmp_path / "part"
+    Campaign.start(sc.with_updates({"campaign.episodes": 6}), part, SerialEvaluator(sc)).run()
+    # An interruption after the candidates of generation 1 were appended (a torn line at the end).
+    with open(part / CANDIDATES_FILE, "a") as f:
+        f.write('{"episode":6,"generation":1,"seed":1,"policy":{}}\n{"episode":7,"gen')
+    assert sorted(read_candidates(part)) == [0, 1, 2, 3, 4, 5, 6]  # the torn line is skipped
+    Campaign.resume(part, {"campaign.episodes": 12}, SerialEvaluator(sc)).run()
+    assert (part / CANDIDATES_FILE).read_text() == (tmp_path / "full" / CANDIDATES_FILE).read_text()
+    truncate_candidates(part, 1)
+    assert sorted(read_candidates(part)) == [0, 1, 2, 3, 4, 5]
+
+
+def test_an_old_run_folder_without_trip_facts_still_reports_from_its_traces(run_dirs, tmp_path):
+    run = tmp_path / "old"
+    shutil.copytree(run_dirs[0], run)
+    rows = _rows(run)
+    names = [c for c in rows[0] if c not in FACT_COLUMNS]
+    with open(run / "episodes.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=names, extrasaction="ignore", lineterminator="\n")
+        w.writeheader()
+        w.writerows(rows)
+    (run / CANDIDATES_FILE).unlink()
+    info = json.loads((run / "run.json").read_text())
+    del info["run_dir"]
+    (run / "run.json").write_text(json.dumps(info))
+    page = build_report([run], tmp_path / "rep")
+    failures = json.loads((page.parent / "data" / "failures.json").read_text())
+    sc = load_run(run).scenario
+    for f, row in zip(failures, [r for r in rows if row_failed(r)], strict=True):
+        if row["trace"]:
+            tr = read_trace(run / row["trace"])
+            assert f["mechanism"] == classify(tr.__getitem__, tr.events, sc).mechanism and f["named_from"] == "trace"
+        else:
+            assert f["mechanism"] == UNKNOWN
+        assert f["trace"] is None or f["trace"].startswith(str(run))  # the folder as given to `report`
+    assert "predates the trip facts" in page.read_text()
+    # In a run longer than its ten best, an untraced failure's policy was kept nowhere.
+    lost = next(r for r in rows if row_failed(r) and not r["trace"])
+    best = [b for b in json.loads((run / "best.json").read_text()) if str(b["episode"]) != lost["episode"]]
+    (run / "best.json").write_text(json.dumps(best))
+    result = runner.invoke(app, ["trace", str(run), lost["episode"]])
+    assert result.exit_code == 2 and "policy is not in the run folder" in result.output
+
+
+def _png_width(png: bytes) -> int:
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">I", png[16:20])[0]
+
+
+def test_figure_text_is_at_least_10_px_high_on_a_1000_px_page(report):
+    figures = _data(report, "figures")
+    page = (report / "index.html").read_text()
+    widths = [int(w) for w in re.findall(r'<img alt="[^"]*" style="width:(\d+)px"', page)]
+    assert sorted(widths) == sorted(f["css_width_px"] for f in figures.values())
+    assert {"learning_curves", "oracle_counts", "pca_spectra", "pca_states"} <= set(figures)
+    assert any(name.startswith("mechanism_") for name in figures)
+    for name, f in figures.items():
+        png = (report / "data" / f"{name}.png").read_bytes()
+        assert _png_width(png) == f["png_width_px"] == round(f["width_in"] * f["dpi"])
+        assert f["css_width_px"] <= PAGE_WIDTH_PX - 40  # shown at this width, never shrunk, on a 1000 px page
+        text_px = f["min_font_pt"] / 72.0 * f["dpi"] * f["css_width_px"] / f["png_width_px"]
+        assert text_px == pytest.approx(f["min_text_px"]) and text_px >= 10.0, name
+    css = re.search(r"<style>(.*?)</style>", page, re.S).group(1)
+    assert "max-width:1000px" in css
+
+
+def test_each_mechanism_representative_has_a_time_series_around_its_trip(run_dirs, base, report):
+    clusters = [c for c in _data(report, "clusters") if c["figure"]]
+    assert clusters
+    for c in clusters:
+        meta = _data(report, c["figure"])
+        with open(report / "data" / f"{c['figure']}.csv", newline="") as f:
+            table = list(csv.DictReader(f))
+        assert list(table[0]) == list(SERIES) and set(meta["units"]) == set(SERIES)
+        tr = read_trace(base / c["representative"])
+        t = tr["t_s"]
+        sel = (t >= meta["window_s"][0]) & (t <= meta["window_s"][1])
+        assert meta["window_s"][0] < c["time_s"] <= meta["window_s"][1]
+        for name, trace_col, scale in (("d_deg", "d_deg", 1.0), ("com_order_deg", "com_order_deg", 1.0),
+                                       ("mon_order_deg", "mon_order_deg", 1.0), ("u_cmd_dps", "u_cmd_dps", 1.0),
+                                       ("delay_ms", "delay_s", 1000.0), ("com_mode", "com_mode", 1.0),
+                                       ("mon_mode", "mon_mode", 1.0), ("com_integrator_deg", "com_integrator_deg", 1.0),
+                                       ("mon_integrator_deg", "mon_integrator_deg", 1.0)):
+            assert meta["series"][name] == (tr[trace_col][sel] * scale).tolist(), name
+            assert [float(r[name]) for r in table] == pytest.approx(meta["series"][name], rel=0, abs=0), name
+        assert set(meta["series"]["threshold_deg"]) == {tr.scenario.monitor.threshold_deg}
+        assert max(meta["series"]["d_deg"]) > tr.scenario.monitor.threshold_deg  # the trip is in view
+
+
+def test_the_pca_views_say_what_drives_each_component(report):
+    pca = _data(report, "pca")
+    page = (report / "index.html").read_text()
+    for view in ("spectra", "states"):
+        v = pca[view]
+        comps = np.array(v["loadings"])
+        assert comps.shape == (2, len(v["features"]))
+        for pc, top in enumerate(v["top_loadings"]):
+            order = np.argsort(-np.abs(comps[pc]), kind="stable")[:3]
+            assert [t["feature"] for t in top] == [v["features"][i] for i in order]
+            assert f"{'+' if top[0]['loading'] >= 0 else '-'}{abs(top[0]['loading']):.2f} {top[0]['feature']}" in page
+    assert pca["spectra"]["features"][-1].endswith("-50 Hz")
+
+
+def _hostile(run_dirs, tmp_path, edit_info=None, edit_scenario=None):
+    run = tmp_path / "run"
+    shutil.copytree(run_dirs[0], run)
+    info = json.loads((run / "run.json").read_text())
+    if edit_info:
+        edit_info(info)
+    (run / "run.json").write_text(json.dumps(info))
+    if edit_scenario:
+        text = (run / "scenario.toml").read_text()
+        (run / "scenario.toml").write_text(edit_scenario(text))
+    return run
+
+
+def test_values_read_from_files_are_escaped_in_the_page(run_dirs, tmp_path):
+    evil = "<script>alert(1)</script>"
+
+    def info(i):
+        i.update(agent=evil, policy=evil, run_dir=evil, versions={"ast_toolkit": evil, "jsbsim": evil})
+
+    def scen(text):
+        return re.sub(r'^name = ".*"$', f'name = "{evil}"', re.sub(r'^description = ".*"$',
+                      f'description = "{evil}"', text, flags=re.M), flags=re.M)
+
+    run = _hostile(run_dirs, tmp_path, info, scen)
+    try:  # the scenario rules may refuse such a name: then it never reaches a page
+        scenario_from_dict({"name": evil})
+        name_ok = True
+    except ScenarioError:
+        name_ok = False
+    if not name_ok:
+        run_text = (run / "scenario.toml").read_text()
+        (run / "scenario.toml").write_text(re.sub(r'^name = ".*"$', 'name = "short"', run_text, flags=re.M))
+    page = build_report([run], tmp_path / "rep").read_text()
+    assert "<script" not in page.lower()
+    assert page.count("&lt;script&gt;alert(1)&lt;/script&gt;") >= 5
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [(lambda i: i.pop("budget"), "key 'budget' missing"),
+     (lambda i: i.update(seed="<script>"), 'seed is "<script>", expected an integer'),
+     (lambda i: i.update(episodes="<script>"), "episodes is"),
+     (lambda i: i["budget"].update(episodes="<script>"), "budget.episodes is"),
+     (lambda i: i.update(sim_seconds="12"), 'sim_seconds is "12", expected a number'),
+     (lambda i: i.update(budget="lots"), "budget is not a JSON object")],
+    ids=["no_budget", "seed_string", "episodes_string", "budget_string", "sim_seconds_string", "budget_not_dict"],
+)
+def test_a_run_json_without_a_key_or_with_a_string_for_a_number_is_one_line_exit_2(run_dirs, tmp_path, edit, needle):
+    run = _hostile(run_dirs, tmp_path, edit)
+    result = runner.invoke(app, ["report", str(run), "--out", str(tmp_path / "r")])
+    assert result.exit_code == 2, result.output
+    assert needle in result.output and "run.json" in result.output
+    assert "Traceback" not in result.output and len(result.output.strip().splitlines()) == 1
+    assert not (tmp_path / "r" / "index.html").exists()
 
 
 @pytest.mark.parametrize("damage", ["missing_table", "corrupt_run_json", "truncated_trace", "not_a_run"])
@@ -115,5 +402,49 @@ def test_one_run_gives_one_row_and_its_own_clusters(run_dirs, tmp_path):
     assert [o["run"] for o in overview] == [str(run_dirs[1])]
     clusters = json.loads((page.parent / "data" / "clusters.json").read_text())
     run = load_run(run_dirs[1])
-    assert sum(c["count"] for c in clusters) == len(run.findings)
-    assert {c["mechanism"] for c in clusters} == {f.mechanism for f in run.findings.values()}
+    assert sum(c["count"] for c in clusters) == len(run.failures)
+    assert {c["mechanism"] for c in clusters} == {f.mechanism for f in run.failures}
+
+
+# -- compare: intervals and mechanisms ----------------------------------------------------------
+
+
+@pytest.mark.parametrize(("k", "n"), [(0, 5), (2, 5), (5, 5), (7, 20)])
+def test_clopper_pearson_is_the_beta_quantiles(k, n):
+    low, high = clopper_pearson(k, n)
+    assert low == pytest.approx(0.0 if k == 0 else beta.ppf(0.025, k, n - k + 1), abs=1e-12)
+    assert high == pytest.approx(1.0 if k == n else beta.ppf(0.975, k + 1, n - k), abs=1e-12)
+
+
+def test_the_median_interval_counts_seeds_that_never_tripped_as_censored():
+    # n = 5: the widest interval [x_(1), x_(5)] covers 1 - 2 / 32, short of 95 %: it is given as such.
+    med, low, high, cov = median_ci([26, 38, 10, 50, 31])
+    assert (med, low, high, cov) == (31, 10, 50, 1 - 2 / 32)
+    med, low, high, cov = median_ci([26, Censored(100), 10, Censored(100), 31])
+    assert (med, low, high) == (31, 10, Censored(100)) and str(high) == "> 100"
+    assert median_ci([Censored(100), Censored(100), Censored(100), 5, 6])[0] == Censored(100)
+    # n = 10: j = 2 is the largest whose coverage reaches 95 % (j = 3 covers 1 - 2 * 56 / 1024).
+    med, low, high, cov = median_ci(list(range(1, 11)))
+    assert (med, low, high) == (5.5, 2, 9) and cov == pytest.approx(1 - 2 * binom.cdf(1, 10, 0.5))
+    assert 1 - 2 * binom.cdf(2, 10, 0.5) < 0.95 <= cov
+
+
+def test_compare_reports_intervals_and_the_mechanisms_of_every_failure(run_dirs, tmp_path):
+    out = tmp_path / "cmp"
+    for seed, d in enumerate(run_dirs):
+        shutil.copytree(d, out / "cmaes" / f"seed-{seed}")
+    row = summarise(out, ["cmaes"], 2)[0]
+    infos = [json.loads((d / "run.json").read_text()) for d in run_dirs]
+    k = sum(i["first_trip"] is not None for i in infos)
+    assert (row["tripped_seeds"], row["tripped_ci_low"], row["tripped_ci_high"]) == (k, *clopper_pearson(k, 2))
+    per_seed = []
+    for d in run_dirs:
+        sc = load_run(d).scenario
+        per_seed.append({classify_row(r, sc).mechanism for r in _rows(d) if row_failed(r)})
+    assert row["mechanisms_mean"] == np.mean([len(m) for m in per_seed])
+    assert row["mechanisms_union"] == len(per_seed[0] | per_seed[1])
+    efforts = [i["first_trip"]["episodes"] if i["first_trip"] else Censored(i["episodes"]) for i in infos]
+    assert row["episodes_to_trip_median_all"] == median_ci(efforts)[0]
+    md = to_markdown([row], load_run(run_dirs[0]).scenario, Budget(12))
+    assert "Clopper-Pearson" in md and "censored at its budget" in md
+    assert f"| cmaes | fourier | {k}/2 = {k / 2:.0%} [" in md
