@@ -484,6 +484,8 @@ def report(
             page = build_report(runs, out)
     except ReportError as err:
         _fail(str(err))
+    except OSError as err:  # the report folder cannot be written (a file in the way, no permission)
+        _fail(f"--out {out}: cannot write the report ({err.strerror or err}: {err.filename or out})")
     console.print(f"report: {page}")
     console.print(f"summary: {page.parent / 'summary.md'}")
 

@@ -371,6 +371,14 @@ def test_a_run_json_without_a_key_or_with_a_string_for_a_number_is_one_line_exit
     assert not (tmp_path / "r" / "index.html").exists()
 
 
+def test_a_report_folder_that_cannot_be_written_is_one_line_exit_2(run_dirs, tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("in the way")
+    result = runner.invoke(app, ["report", str(run_dirs[0]), "--out", str(blocker)])
+    assert result.exit_code == 2, result.output
+    assert "cannot write the report" in result.output and "Traceback" not in result.output
+
+
 @pytest.mark.parametrize("damage", ["missing_table", "corrupt_run_json", "truncated_trace", "not_a_run"])
 def test_a_broken_run_folder_is_one_clear_message_and_exit_code_2(run_dirs, tmp_path, damage):
     run = tmp_path / "run"
@@ -448,3 +456,14 @@ def test_compare_reports_intervals_and_the_mechanisms_of_every_failure(run_dirs,
     md = to_markdown([row], load_run(run_dirs[0]).scenario, Budget(12))
     assert "Clopper-Pearson" in md and "censored at its budget" in md
     assert f"| cmaes | fourier | {k}/2 = {k / 2:.0%} [" in md
+
+
+def test_the_mechanism_rules_and_facts_import_neither_the_simulator_nor_the_campaign():
+    import subprocess
+    import sys
+
+    code = ("import sys, ast_toolkit.analysis.mechanism, ast_toolkit.mechanism_facts, ast_toolkit.candidates; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'jsbsim' or m.startswith("
+            "('ast_toolkit.sim', 'ast_toolkit.agents', 'ast_toolkit.campaign', 'ast_toolkit.evaluate'))))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
