@@ -493,7 +493,7 @@ def report(
 @app.command("trace")
 def trace_cmd(
     run_dir: Annotated[Path, typer.Argument(metavar="RUN", help="run folder (written by `ast-toolkit run`)")],
-    episode: Annotated[int, typer.Argument(min=0, help="episode number (the `episode` column of episodes.csv)")],
+    episode: Annotated[int, typer.Argument(min=0, metavar="EPISODE", help="episode number (the `episode` column of episodes.csv)")],
     out: Annotated[Path | None, typer.Option(help="trace file to write (default RUN/traces/episode-<N>.mcap)")] = None,
 ) -> None:
     """Re-fly one episode of a run folder into a trace (.mcap) that `ast-toolkit replay` checks.
@@ -558,7 +558,7 @@ def trace_cmd(
             write_trace(out, ep, sc, spec, seed=seed, attacker=attacker,
                         extra_metadata={"run": str(run_dir), "episode": episode})
         except OSError as err:
-            _fail(f"--out {out}: cannot write ({err.strerror or err})")
+            _fail(f"--out {out}: cannot write ({err.strerror or err}: {err.filename or out})")
     console.print(f"episode {episode} (seed {seed}): {ep.end_reason} after {ep.duration_s:.2f} s, max d "
                   f"{ep.max_d_deg:.3f} deg, failures: {', '.join(ep.failures) or 'none'}", highlight=False, soft_wrap=True)
     console.print(f"trace: {out}  (check it: ast-toolkit replay {out})", highlight=False, soft_wrap=True)

@@ -202,6 +202,11 @@ def test_trace_re_flies_any_episode_into_a_trace_replay_accepts(run_dirs, tmp_pa
     again = tmp_path / "again.mcap"
     assert runner.invoke(app, ["trace", str(run), traced["episode"], "--out", str(again)]).exit_code == 0
     assert np.array_equal(read_trace(again).data, read_trace(run / traced["trace"]).data)
+    # A flight that differs from the table's record is said, exit code 1.
+    text = (run / "episodes.csv").read_text()
+    (run / "episodes.csv").write_text(text.replace(f",{traced['max_d_deg']},", ",1.5,", 1))
+    differs = runner.invoke(app, ["trace", str(run), traced["episode"], "--out", str(tmp_path / "d.mcap")])
+    assert differs.exit_code == 1 and "differs" in differs.output, differs.output
     for args, needle in ((["trace", str(run), "999"], "no episode 999"),
                          (["trace", str(run), str(n)], "exists"),
                          (["trace", str(tmp_path / "nope"), "0"], "not a run folder")):
