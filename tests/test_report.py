@@ -337,7 +337,7 @@ def test_values_read_from_files_are_escaped_in_the_page(run_dirs, tmp_path):
     evil = "<script>alert(1)</script>"
 
     def info(i):
-        i.update(agent=evil, policy=evil, run_dir=evil, versions={"ast_toolkit": evil, "jsbsim": evil})
+        i.update(agent=evil + r" $\frac{$", policy=evil, run_dir=evil, versions={"ast_toolkit": evil, "jsbsim": evil})
 
     def scen(text):
         return re.sub(r'^name = ".*"$', f'name = "{evil}"', re.sub(r'^description = ".*"$',

@@ -366,6 +366,11 @@ def _png(fig) -> Figure:
     return Figure(buf.getvalue(), float(w), float(h), float(FIGURE_DPI), float(min_pt))
 
 
+def _plain(text: str) -> str:
+    """Text read from a file, for a figure: no mathtext (a ``$`` is a dollar sign)."""
+    return text.replace("$", r"\$")
+
+
 def _mechanism_of(run: RunData, trace: Trace) -> str:
     f = run.findings.get(str(trace.path))
     if f is None:
@@ -382,7 +387,7 @@ def _scatter(points: list[tuple[np.ndarray, str, str]], title: str, var: np.ndar
                 xy = np.array([p for p, m, lab in points if m == mech and lab == label])
                 if len(xy):
                     ax.scatter(xy[:, 0], xy[:, 1], s=22, marker=marker, color=COLORS[mech], alpha=0.8,
-                               label=f"{mech}" + (f" ({label})" if len(markers) > 1 else ""))
+                               label=_plain(f"{mech}" + (f" ({label})" if len(markers) > 1 else "")))
         ax.set_xlabel(f"PC1 ({var[0]:.0%} of variance): {loading_text(loadings[0][:2])}")
         ax.set_ylabel(f"PC2 ({var[1]:.0%}): {loading_text(loadings[1][:2])}")
         ax.set_title(title)
@@ -533,7 +538,7 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
             x = [int(g["episodes"]) for g in r.generations]
             y = [float(g["best_fitness"]) for g in r.generations]
             curves += [{"run": r.label, "episodes": a, "best_fitness": b} for a, b in zip(x, y, strict=True)]
-            ax.plot(x, y, marker=markers[r.label], ms=3, label=r.label)
+            ax.plot(x, y, marker=markers[r.label], ms=3, label=_plain(r.label))
         thr = runs[0].scenario.monitor.threshold_deg
         objective = runs[0].scenario.campaign.objective
         if all(r.scenario.campaign.objective == "sustained_d" for r in runs):
@@ -552,7 +557,7 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
         width = 0.8 / len(runs)
         for i, row in enumerate(overview):
             ax.bar(np.arange(len(ORACLES)) + i * width, [row[f"n_{o}"] for o in ORACLES], width,
-                   label=runs[i].label)
+                   label=_plain(runs[i].label))
         ax.set_xticks(np.arange(len(ORACLES)) + 0.4 - width / 2, [o.replace("_", " ") for o in ORACLES])
         ax.set_ylabel("episodes")
         ax.legend()
@@ -627,7 +632,7 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
             if trace is not None:
                 name = f"mechanism_{slug(mech)}"
                 series = mechanism_series(trace, f.time_s, r.scenario.monitor.threshold_deg)
-                title = f"{mech}: {r.label}, episode {f.episode}"
+                title = _plain(f"{mech}: {r.label}, episode {f.episode}")
                 t0_label = f"{f.oracle.replace('_', ' ')} at {f.time_s:.2f} s"
                 figures[name] = mechanism_figure(series, f.time_s, title, t0_label)
                 _write_csv(data_dir / f"{name}.csv", [dict(zip(SERIES, vals, strict=True))
