@@ -357,10 +357,11 @@ def _new_figure(width_in: float, height_in: float, rows: int = 1, **kw):
 
 def _png(fig) -> Figure:
     """Render ``fig`` at its own size (no tight crop: the PNG is width_in x dpi pixels wide)."""
-    texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
-    min_pt = min((t.get_fontsize() for t in texts), default=MIN_FONT_PT)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=FIGURE_DPI)
+    # After drawing, so that every tick label the axes made is counted.
+    texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
+    min_pt = min((t.get_fontsize() for t in texts), default=MIN_FONT_PT)
     w, h = fig.get_size_inches()
     plt.close(fig)
     return Figure(buf.getvalue(), float(w), float(h), float(FIGURE_DPI), float(min_pt))
