@@ -34,7 +34,7 @@ from ast_toolkit.sim.attacks import BangBang, Integrator
 from ast_toolkit.sim.core import rollout
 from ast_toolkit.sim.episode import COLUMN_INDEX, COLUMNS, Event
 from ast_toolkit.traces import TraceError, read_trace, write_trace
-from ast_toolkit.traces.mcap_io import _frame_payloads
+from ast_toolkit.traces.mcap_io import _frame_payloads, read_metadata
 from ast_toolkit.traces.schema import FRAME_COLUMNS, FRAME_GROUPS, FrameMessage, message_class
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -367,6 +367,56 @@ def test_replay_of_an_unreadable_file_is_one_clear_message_exit_2(case, expected
     assert expected in result.output
     assert str(path) in result.output.replace("\n", "")
     assert "Traceback" not in result.output
+    assert isinstance(result.exception, SystemExit)
+
+
+def _summary_start(raw: bytes) -> int:
+    """The footer's summary_start: the footer is the last 29 bytes before the closing 8-byte magic."""
+    return struct.unpack("<Q", raw[-8 - 20: -8 - 12])[0]
+
+
+def test_a_byte_changed_in_the_summary_or_footer_is_caught_by_the_summary_checksum(bangbang_trace, tmp_path):
+    """mcap's reader skips the summary when reading through and checks no summary CRC: flipping a
+    byte anywhere from the summary's start to the footer's CRC was accepted, whatever it hit."""
+    raw = bangbang_trace.read_bytes()
+    start, crc_at = _summary_start(raw), len(raw) - 8 - 4
+    positions = sorted({*np.linspace(start, crc_at + 3, 12).astype(int).tolist(), crc_at - 9})  # last: in summary_start
+    assert positions[0] == start and positions[-1] == crc_at + 3 and len(positions) == 13
+    for at in positions:
+        path = tmp_path / f"flipped_at_{at}.mcap"
+        path.write_bytes(raw[:at] + bytes([raw[at] ^ 0x10]) + raw[at + 1:])
+        for read in (read_trace, read_metadata):
+            with pytest.raises(TraceError) as err:
+                read(path)
+            message = str(err.value)
+            assert message.startswith(f"{path}: corrupt MCAP file: ") and "\n" not in message, (at, message)
+            assert ("summary section's checksum does not match" in message
+                    or "footer points outside the file" in message), (at, message)
+    assert "summary section's checksum does not match" in message  # the last one: in the CRC itself
+    result = runner.invoke(app, ["replay", str(tmp_path / f"flipped_at_{start}.mcap")])
+    assert result.exit_code == 2 and "summary section's checksum does not match" in result.output, result.output
+    assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize("case, expected", [
+    ("trailing", "8 bytes follow its footer (stray bytes)"),
+    ("doubled", "bytes follow its footer (another MCAP file: two files joined?)"),
+])
+def test_a_trace_must_end_at_its_footer_exit_2(case, expected, bangbang_trace, tmp_path):
+    raw = bangbang_trace.read_bytes()
+    path = tmp_path / f"{case}.mcap"
+    path.write_bytes(raw + (b"garbage!" if case == "trailing" else raw))
+    with pytest.raises(TraceError) as err:
+        read_trace(path)
+    assert str(err.value).startswith(f"{path}: corrupt MCAP file: ") and expected in str(err.value)
+    assert "\n" not in str(err.value)
+    if case == "doubled":
+        assert f"{len(raw)} bytes follow its footer" in str(err.value)
+    with pytest.raises(TraceError, match="corrupt MCAP file"):  # the summary read alone (best_trace's)
+        read_metadata(path)
+    result = runner.invoke(app, ["replay", str(path)])
+    assert result.exit_code == 2, result.output
+    assert expected in result.output.replace("\n", " ").replace("  ", " ") and "Traceback" not in result.output
     assert isinstance(result.exception, SystemExit)
 
 

@@ -32,12 +32,13 @@ import os
 import secrets
 import struct
 import tomllib
+import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import partial
 from operator import attrgetter, call
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, BinaryIO
 
 import jsbsim
 import numpy as np
@@ -46,8 +47,9 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from google.protobuf.descriptor import Descriptor, FieldDescriptor
 from google.protobuf.message import DecodeError
 from mcap.exceptions import EndOfFile, InvalidMagic, McapError
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Attachment, Channel, Footer, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, DataEnd, Footer, Message, Metadata, Schema
 from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
@@ -82,6 +84,10 @@ DATA_ATTACHMENT = "episode_data.f64le"
 CHANNEL_COLUMNS_KEY = "ast_toolkit.columns"
 
 _MAX_RECORD_BYTES = 1 << 30
+_MAGIC = b"\x89MCAP0\r\n"
+#: The footer record: opcode (1 byte), length (8), summary_start and summary_offset_start (8 each),
+#: summary_crc (4).
+_FOOTER_BYTES = 1 + 8 + 8 + 8 + 4
 _LOG_LEVELS = {"sim_fault": Log.ERROR, **{name: Log.WARNING for name in ORACLES if name != "sim_fault"}}
 
 
@@ -389,6 +395,8 @@ def _reading(path: Path, corrupt: str = "corrupt MCAP file"):
     """Turn what reading a bad file raises into one :class:`TraceError` naming the file."""
     try:
         yield
+    except TraceError:
+        raise
     except FileNotFoundError:
         raise TraceError(f"{path}: trace file not found") from None
     except IsADirectoryError:
@@ -406,26 +414,85 @@ def _reading(path: Path, corrupt: str = "corrupt MCAP file"):
         raise TraceError(f"{path}: {corrupt} ({type(err).__name__}: {err})") from None
 
 
+def _check_ending(path: Path, f: BinaryIO, size: int) -> None:
+    """The file ends exactly with its footer record and the closing magic, and the summary's
+    checksum matches.
+
+    The MCAP reader reads a footer's summary offsets without checking them, and skips the summary
+    when reading the file through: a byte changed there would go unnoticed (and mislead a seeking
+    reader, a viewer's, about where the chunks are). Per the MCAP specification, the footer's
+    ``summary_crc`` is the CRC-32 of every byte from the summary section's start up to, and not
+    including, the ``summary_crc`` field itself; 0 means none was computed (every trace writer here
+    computes it). A trace always has a summary section (its metadata index, statistics, chunk
+    indexes).
+
+    Raises:
+        TraceError: the last bytes are not a footer and the magic, the footer points outside the
+            file, there is no summary section, or its checksum does not match.
+    """
+    footer_at = size - len(_MAGIC) - _FOOTER_BYTES
+    if footer_at < len(_MAGIC):
+        raise TraceError(f"{path}: truncated MCAP file ({size} bytes: shorter than its magic bytes and footer)")
+    f.seek(footer_at)
+    tail = f.read(_FOOTER_BYTES + len(_MAGIC))
+    opcode, length, summary_start, _, summary_crc = struct.unpack("<BQQQI", tail[:_FOOTER_BYTES])
+    if tail[_FOOTER_BYTES:] != _MAGIC or opcode != Opcode.FOOTER or length != _FOOTER_BYTES - 9:
+        raise TraceError(f"{path}: corrupt MCAP file: it does not end with a footer record and the MCAP magic bytes")
+    if summary_start == 0:
+        raise TraceError(f"{path}: corrupt MCAP file: its footer points to no summary section (a trace has one)")
+    if not len(_MAGIC) < summary_start <= footer_at:
+        raise TraceError(f"{path}: corrupt MCAP file: its footer points outside the file (summary at byte "
+                         f"{summary_start} of {size})")
+    if summary_crc:
+        f.seek(summary_start)
+        covered = f.read(footer_at + _FOOTER_BYTES - 4 - summary_start)
+        crc = zlib.crc32(covered)
+        if crc != summary_crc:
+            raise TraceError(f"{path}: corrupt MCAP file: the summary section's checksum does not match "
+                             f"(footer 0x{summary_crc:08x}, computed 0x{crc:08x})")
+
+
 def _read_records(path: Path) -> _Records:
-    """Every record of the file, checksums checked; raises TraceError on a bad file."""
+    """Every record of the file, checksums checked; raises TraceError on a bad file.
+
+    The file must end where its first footer's closing magic ends (so no trailing bytes, and not
+    two MCAP files one after the other), and the summary's checksum must match
+    (:func:`_check_ending`).
+    """
     rec = _Records()
     with _reading(path), open(path, "rb") as f:
-        footer = False
-        for r in StreamReader(f, validate_crcs=True, record_size_limit=_MAX_RECORD_BYTES).records:
-            if isinstance(r, Message):
-                rec.messages.setdefault(r.channel_id, []).append(r)
-            elif isinstance(r, Channel):
-                rec.channels[r.id] = r
-            elif isinstance(r, Schema):
-                rec.schemas[r.id] = r
-            elif isinstance(r, Attachment):
-                rec.attachments[r.name] = r
-            elif isinstance(r, Metadata):
-                rec.metadata[r.name] = dict(r.metadata)
-            elif isinstance(r, Footer):
-                footer = True
-    if not footer:
-        raise TraceError(f"{path}: truncated MCAP file (no footer)")
+        size = os.fstat(f.fileno()).st_size
+        footer = in_summary = False
+        try:
+            for r in StreamReader(f, validate_crcs=True, record_size_limit=_MAX_RECORD_BYTES).records:
+                if isinstance(r, Message):
+                    rec.messages.setdefault(r.channel_id, []).append(r)
+                elif isinstance(r, Channel):
+                    rec.channels[r.id] = r
+                elif isinstance(r, Schema):
+                    rec.schemas[r.id] = r
+                elif isinstance(r, Attachment):
+                    rec.attachments[r.name] = r
+                elif isinstance(r, Metadata):
+                    rec.metadata[r.name] = dict(r.metadata)
+                elif isinstance(r, DataEnd):
+                    in_summary = True
+                elif isinstance(r, Footer):
+                    footer = True
+        except (McapError, ValueError, struct.error, EOFError, RuntimeError, IndexError, KeyError):
+            if in_summary:  # a damaged summary record: its checksum says so, if the file still ends right
+                _check_ending(path, f, size)
+            raise
+        if not footer:
+            raise TraceError(f"{path}: truncated MCAP file (no footer)")
+        end = f.tell()  # where the footer's closing magic ends
+        if end != size:
+            f.seek(end)
+            what = ("another MCAP file: two files joined?" if f.read(len(_MAGIC)) == _MAGIC
+                    else "stray bytes")
+            raise TraceError(f"{path}: corrupt MCAP file: {size - end} bytes follow its footer ({what}); "
+                             "a trace ends with its footer and the closing magic bytes")
+        _check_ending(path, f, size)
     return rec
 
 
@@ -437,6 +504,11 @@ def read_metadata(path: str | Path) -> dict[str, str]:
     """
     path = Path(path)
     with _reading(path, "truncated or corrupt MCAP file"), open(path, "rb") as f:
+        f.seek(0)
+        if f.read(len(_MAGIC)) != _MAGIC:
+            raise InvalidMagic(b"")
+        _check_ending(path, f, os.fstat(f.fileno()).st_size)
+        f.seek(0)
         records = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
     meta = records.get(METADATA_NAME)
     if meta is None or meta.get("format") != FORMAT:
