@@ -7,6 +7,7 @@ with other tests) brings touchdown, mode-change and ground-spoiler events.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -39,6 +40,14 @@ from ast_toolkit.traces.schema import FRAME_COLUMNS, FRAME_GROUPS, FrameMessage,
 
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()
+#: A format-2 trace (one /frame channel, LZ4 chunks, the data again as the raw attachment
+#: episode_data.f64le), written by the code of commit 7f5107e (run with that tree on PYTHONPATH):
+#:   sc = load_scenario("scenarios/a320_landing.toml").with_updates(
+#:       {"aircraft.h_agl_ft": 200.0, "monitor.threshold_deg": 0.5})
+#:   write_trace("tests/data/trace_format2.mcap", rollout(Integrator(), sc, 0), sc, Integrator(), seed=0,
+#:               attacker="scripted", extra_metadata={"episode": 1})
+#: 60 frames (the integrator trips the lowered threshold), 41 kB.
+FORMAT2_TRACE = ROOT / "tests" / "data" / "trace_format2.mcap"
 
 
 def _bits(a: np.ndarray) -> np.ndarray:
@@ -177,6 +186,8 @@ def _format1_copy(trace_path: Path, out: Path) -> Path:
         attachments = [(a.name, a.media_type, bytes(a.data)) for a in reader.iter_attachments()]
         events = [(ch.topic, m) for _, ch, m in reader.iter_messages(topics=["/events", "/log"])]
     metadata["ast_toolkit.trace"]["format_version"] = "1"
+    del metadata["ast_toolkit.trace"]["data_sha256"]
+    attachments.append(("episode_data.f64le", "application/octet-stream", tr.data.astype("<f8").tobytes()))
     old_topics = {"aircraft": "/aircraft", "adversary": "/adversary", "com": "/lane/com", "mon": "/lane/mon",
                   "monitor": "/monitor"}
     with open(out, "wb") as f:
@@ -222,6 +233,89 @@ def test_a_format_1_trace_still_reads_and_replays(integrator_trace, integrator, 
     assert result.exit_code == 0 and "replay identical bit for bit" in result.output, result.output
 
 
+def test_a_format_2_trace_still_reads_and_replays(scenario):
+    """Traces of format 2, written by the code before format 3 (fixture above), read and replay."""
+    with open(FORMAT2_TRACE, "rb") as f:
+        reader = make_reader(f)
+        assert [a.name for a in reader.iter_attachments()] == ["scenario.toml", "policy.json", "episode_data.f64le"]
+        assert {c.compression for c in reader.get_summary().chunk_indexes} == {"lz4"}
+    tr = read_trace(FORMAT2_TRACE)
+    assert tr.metadata["format_version"] == "2" and "data_sha256" not in tr.metadata
+    assert tr.frames == 60 and tr.columns == COLUMNS and [e.kind for e in tr.events] == ["monitor_trip"]
+    assert tr.extra_metadata == {"episode": "1"} and tr.attacker == "scripted"
+    sc = scenario.with_updates({"aircraft.h_agl_ft": 200.0, "monitor.threshold_deg": 0.5})
+    assert tr.scenario == sc and tr.policy_spec == Integrator().spec()
+    assert np.array_equal(_bits(tr.data), _bits(rollout(Integrator(), sc, 0).data))
+    result = runner.invoke(app, ["replay", str(FORMAT2_TRACE)])
+    assert result.exit_code == 0 and "replay identical bit for bit: 60 frames" in result.output, result.output
+
+
+def test_a_trace_holds_its_data_once_in_zstd_chunks(nominal, scenario, tmp_path):
+    """Format 3: no raw data attachment beside the /frame messages, which hold the data; zstd chunks.
+    The nominal landing's trace is under 1.5 MB per simulated minute (format 2: 3.4)."""
+    path = write_trace(tmp_path / "nominal.mcap", nominal, scenario, NOMINAL, seed=0)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert [a.name for a in reader.iter_attachments()] == ["scenario.toml", "policy.json"]
+        chunks = reader.get_summary().chunk_indexes
+        assert chunks and {c.compression for c in chunks} == {"zstd"}
+    size_mb_per_min = path.stat().st_size / 1e6 / (nominal.frames * scenario.fcc.frame_s / 60)
+    assert 0.8 < size_mb_per_min < 1.5, size_mb_per_min
+    tr = read_trace(path)
+    assert tr.metadata["format_version"] == "3"
+    assert tr.metadata["data_sha256"] == hashlib.sha256(nominal.data.astype("<f8").tobytes()).hexdigest()
+    assert np.array_equal(_bits(tr.data), _bits(nominal.data))
+
+
+def _rewritten(trace_path: Path, out: Path, frame: int, payload=None, log_time_ns: int | None = None) -> Path:
+    """The trace copied record by record, with one /frame message's payload or log time replaced."""
+    with open(trace_path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        attachments = [(a.name, a.media_type, bytes(a.data)) for a in reader.iter_attachments()]
+        messages = list(reader.iter_messages(log_time_order=False))
+    with open(out, "wb") as f:
+        w = McapWriter(f)
+        w.start()
+        for name, meta in metadata.items():
+            w.add_metadata(name, meta)
+        for name, media_type, data in attachments:
+            w.add_attachment(0, 0, name, media_type, data)
+        sids = {i: w.register_schema(sc.name, sc.encoding, sc.data) for i, sc in summary.schemas.items()}
+        cids = {i: w.register_channel(ch.topic, ch.message_encoding, sids[ch.schema_id], ch.metadata)
+                for i, ch in summary.channels.items()}
+        for _, ch, m in messages:
+            data, log_time = m.data, m.log_time
+            if ch.topic == "/frame" and m.sequence == frame:
+                data = data if payload is None else payload(data)
+                log_time = log_time if log_time_ns is None else log_time_ns
+            w.add_message(cids[ch.id], log_time, data, m.publish_time, m.sequence)
+        w.finish()
+    return out
+
+
+def test_a_frame_message_that_is_not_the_data_written_is_an_inconsistent_trace_exit_2(integrator_trace, tmp_path):
+    """The metadata's digest of the episode's array catches a /frame message that holds another value
+    (a rewrite with valid checksums), and each message must be logged at its frame's t_s."""
+    def nudged(data: bytes) -> bytes:
+        msg = FrameMessage.FromString(data)
+        msg.monitor.d_deg = np.nextafter(msg.monitor.d_deg, np.inf)
+        return msg.SerializeToString()
+
+    assert read_trace(_rewritten(integrator_trace, tmp_path / "same.mcap", 100)).frames == 445  # the copy reads
+    path = _rewritten(integrator_trace, tmp_path / "nudged.mcap", 100, payload=nudged)
+    with pytest.raises(TraceError, match=r"inconsistent trace: the data its /frame messages hold is not the data written"):
+        read_trace(path)
+    result = runner.invoke(app, ["replay", str(path)])
+    assert result.exit_code == 2 and "inconsistent trace" in result.output and "Traceback" not in result.output
+
+    t_ns = round(read_trace(integrator_trace)["t_s"][100] * 1e9)
+    path = _rewritten(integrator_trace, tmp_path / "late.mcap", 100, log_time_ns=t_ns + 1)
+    with pytest.raises(TraceError, match=rf"on /frame, frame 100's message is logged at {t_ns + 1} ns, and its t_s is 1\.0"):
+        read_trace(path)
+
+
 def test_rerun_decodes_every_channel_of_the_mcap(integrator_trace, tmp_path):
     """Rerun opens MCAP itself: its protobuf decoder must take our channels, not the raw fallback,
     and take the nested Frame apart into its groups' fields."""
@@ -265,7 +359,7 @@ for target in sys.argv[2:]:
 
 def test_a_write_that_fails_midway_leaves_no_file_and_keeps_the_old_one(integrator_trace, tmp_path):
     """A real failure: the file-size limit stops the write after 20 kB, in the middle of the trace."""
-    assert integrator_trace.stat().st_size > 100_000
+    assert integrator_trace.stat().st_size > 60_000
     old = tmp_path / "old.mcap"
     shutil.copy(integrator_trace, old)
     before = old.read_bytes()
@@ -442,15 +536,16 @@ def _fix_data_section_crc(raw: bytes) -> bytes:
     return raw[: summary_start - 4] + struct.pack("<I", crc) + raw[summary_start:]
 
 
-def test_an_edited_trace_is_caught_by_its_checksum_or_by_the_channels(integrator_trace, tmp_path):
-    edited = _patch_attachment_double(integrator_trace, 100, "d_deg", 9.0)
+def test_an_edited_format_2_trace_is_caught_by_its_checksum_or_by_the_channels(tmp_path):
+    """Format 2 held the data twice: the attachment must agree with the channels bit for bit."""
+    edited = _patch_attachment_double(FORMAT2_TRACE, 30, "d_deg", 9.0)
     path = tmp_path / "edited.mcap"
     path.write_bytes(edited)
     with pytest.raises(TraceError, match="checksum does not match"):
         read_trace(path)
     # With the checksum made to match, the channels still hold the flown value: inconsistent trace.
     path.write_bytes(_fix_data_section_crc(edited))
-    with pytest.raises(TraceError, match=r"inconsistent trace: at frame 100, column d_deg .* attachment 9\.0"):
+    with pytest.raises(TraceError, match=r"inconsistent trace: at frame 30, column d_deg .* attachment 9\.0"):
         read_trace(path)
     result = runner.invoke(app, ["replay", str(path)])
     assert result.exit_code == 2 and "inconsistent trace" in result.output and "Traceback" not in result.output

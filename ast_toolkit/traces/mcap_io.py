@@ -6,27 +6,37 @@ A trace holds everything needed to look at an episode and to fly it again:
   (:mod:`ast_toolkit.traces.schema`) whose submessages hold every column, ``log_time`` =
   ``publish_time`` = the frame's simulated time in ns, ``sequence`` = the frame index; the events on
   ``/events`` (lossless) and ``/log`` (``foxglove.Log``, for viewers);
-* attachments: ``scenario.toml`` (the resolved scenario, :meth:`Scenario.to_toml`), ``policy.json``
-  (the policy spec, :meth:`Policy.spec`) and ``episode_data.f64le`` (the whole ``Episode.data``
-  array, raw little-endian float64, row-major, columns as in the metadata);
+* attachments: ``scenario.toml`` (the resolved scenario, :meth:`Scenario.to_toml`) and
+  ``policy.json`` (the policy spec, :meth:`Policy.spec`);
 * metadata record ``ast_toolkit.trace``: format and version, seed, attacker, toolkit and JSBSim
-  versions, the columns, and the episode summary as JSON; ``ast_toolkit.extra`` holds the caller's
-  extra metadata.
+  versions, the columns, the SHA-256 of the data array (``data_sha256``: its raw little-endian
+  float64 bytes, row-major, columns as listed) and the episode summary as JSON;
+  ``ast_toolkit.extra`` holds the caller's extra metadata.
+
+The ``/frame`` messages are the data: read back, they give ``Episode.data`` bit for bit, which the
+digest, taken from the episode's array when writing, checks on reading. Format 2 also held the
+whole array as a raw attachment, ``episode_data.f64le``, which duplicated the messages and was
+about 60 % of the file; format 3 drops it and compresses its chunks with zstd rather than LZ4
+(LZ4 hardly compresses these messages, their doubles' low bytes being noise): a landing's trace
+is 2.5x smaller.
 
 Writing costs mostly the MCAP writer's per-message work (one message per frame) and setting the
 fields that changed since the previous frame on one reused ``Frame`` (:func:`_frame_payloads`).
 Writing is atomic (a temporary file in the same directory, fsync, :func:`os.replace`), so a failed
-or interrupted write never leaves a partial trace at the final path. Reading checks every checksum,
-that the file is one of ours, and that the per-frame channels agree bit for bit with the data
-array: what a viewer shows is what :mod:`ast_toolkit.traces.replay` checks. Format 1 traces (five
-per-frame channels of flat messages) read as well: any channel with the ``ast_toolkit.columns``
-metadata is taken apart by its schema. Nothing read from a file is ever unpickled or evaluated.
+or interrupted write never leaves a partial trace at the final path. Reading checks every checksum
+(the summary's too), that the file ends at its footer, that it is one of ours, that each frame's
+message carries its frame's time, and that the array the messages give is the one written (its
+digest; in format 2, the data attachment bit for bit): what a viewer shows is what
+:mod:`ast_toolkit.traces.replay` checks. Traces of formats 2 and 1 (five per-frame channels of flat
+messages) read and replay as well: any channel with the ``ast_toolkit.columns`` metadata is taken
+apart by its schema. Nothing read from a file is ever unpickled or evaluated.
 """
 
 from __future__ import annotations
 
 import bisect
 import contextlib
+import hashlib
 import json
 import os
 import secrets
@@ -72,12 +82,15 @@ from ast_toolkit.traces.schema import (
 )
 
 FORMAT = "ast_toolkit.trace"
-#: 2: one ``/frame`` channel of nested ``Frame`` messages (1: five flat per-frame channels).
-FORMAT_VERSION = 2
+#: 3: the ``/frame`` messages are the data (its digest in the metadata), zstd chunks;
+#: 2: one ``/frame`` channel of nested ``Frame`` messages, LZ4 chunks, and the data array again as
+#: the raw attachment ``episode_data.f64le``; 1: five flat per-frame channels, and that attachment.
+FORMAT_VERSION = 3
 METADATA_NAME = "ast_toolkit.trace"
 EXTRA_METADATA_NAME = "ast_toolkit.extra"
 SCENARIO_ATTACHMENT = "scenario.toml"
 POLICY_ATTACHMENT = "policy.json"
+#: The data array as raw float64, in traces of formats 1 and 2 (read, checked, never written).
 DATA_ATTACHMENT = "episode_data.f64le"
 #: Channel metadata key: the episode columns a per-frame channel carries, comma-separated, in the
 #: order of its message's leaf fields (depth first, in field-number order).
@@ -185,6 +198,12 @@ def json_default(value: Any) -> Any:
     raise TypeError(f"not JSON data: {value!r} ({type(value).__name__})")
 
 
+def data_sha256(data: np.ndarray) -> str:
+    """The hex SHA-256 of a data array's raw little-endian float64 bytes, row-major (the metadata's
+    ``data_sha256``)."""
+    return hashlib.sha256(memoryview(np.ascontiguousarray(data, dtype="<f8")).cast("B")).hexdigest()
+
+
 def _to_json(value: Any) -> str:
     return json.dumps(value, default=json_default)
 
@@ -253,19 +272,17 @@ def _write_mcap(
     out: IO[bytes], data: np.ndarray, events: list[Event], scenario_toml: str, policy_json: str,
     metadata: dict[str, str], extra: dict[str, str],
 ) -> None:
-    # LZ4 chunks: the write takes 11 % less time than with zstd (which this writer runs at level 3,
-    # no option), for a file 8 % larger; Foxglove and Rerun read both. The writer's default 1 MiB
-    # chunks: bigger ones measured no faster. The data-section CRC (checked on reading) costs about
-    # 1 % of the write.
-    writer = McapWriter(out, compression=CompressionType.LZ4, enable_crcs=True, enable_data_crcs=True)
+    # zstd chunks (this writer runs it at level 3, no option): 11 % smaller than LZ4's, which
+    # hardly compresses these messages, for a write a few milliseconds longer (README, Traces);
+    # Foxglove and Rerun read both. The writer's default 1 MiB chunks: bigger ones measured no
+    # smaller and no faster. The data-section CRC (checked on reading) costs about 1 % of the write.
+    writer = McapWriter(out, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True)
     writer.start(profile="", library=f"ast_toolkit {ast_toolkit.__version__}; {LIBRARY_IDENTIFIER}")
     writer.add_metadata(METADATA_NAME, metadata)
     if extra:
         writer.add_metadata(EXTRA_METADATA_NAME, extra)
     writer.add_attachment(0, 0, SCENARIO_ATTACHMENT, "application/toml", scenario_toml.encode("utf-8"))
     writer.add_attachment(0, 0, POLICY_ATTACHMENT, "application/json", policy_json.encode("utf-8"))
-    raw = memoryview(np.ascontiguousarray(data, dtype="<f8")).cast("B")  # its bytes, not a copy
-    writer.add_attachment(0, 0, DATA_ATTACHMENT, "application/octet-stream", raw)
 
     def channel(topic: str, cls: type, columns: tuple[str, ...] = ()) -> int:
         fds = build_file_descriptor_set(cls).SerializeToString()
@@ -349,6 +366,7 @@ def write_trace(
         "policy_kind": spec["kind"],
         "frames": str(data.shape[0]),
         "columns": _to_json(list(COLUMNS)),
+        "data_sha256": data_sha256(data),
         "end_reason": episode.end_reason,
         "failures": ",".join(episode.failures),
         "max_d_deg": repr(episode.max_d_deg),
@@ -550,9 +568,11 @@ def _frames_from_channels(path: Path, rec: _Records, columns: tuple[str, ...], f
 
     A per-frame channel is one with the :data:`CHANNEL_COLUMNS_KEY` metadata: its message's
     ``double`` leaves (nested messages taken apart, :func:`_leaves`) hold those columns, in order.
+    Each channel must have one message per frame (its ``sequence``), logged at the frame's time.
     """
     out = np.full((frames, len(columns)), np.nan)
     seen: set[str] = set()
+    stamped: list[tuple[Channel, np.ndarray, np.ndarray]] = []  # channel, sequences, log times
     index = {c: i for i, c in enumerate(columns)}
     for channel in rec.channels.values():
         carried = channel.metadata.get(CHANNEL_COLUMNS_KEY)
@@ -580,9 +600,20 @@ def _frames_from_channels(path: Path, rec: _Records, columns: tuple[str, ...], f
         if frames:
             values = np.array(rows, dtype=np.float64).reshape(frames, len(cols))
             out[np.array(sequence)[:, None], [index[c] for c in cols]] = values
+            stamped.append((channel, np.array(sequence), np.array([m.log_time for m in msgs], dtype=np.uint64)))
     missing = [c for c in columns if c not in seen]
     if missing:
         raise TraceError(f"{path}: no channel carries the columns {', '.join(missing)}")
+    if "t_s" in index:  # each frame's message is logged at its frame's time (_ns), as the writer does
+        t_s = out[:, index["t_s"]]
+        ok = np.isfinite(t_s) & (t_s < 1e9)
+        t_ns = np.where(ok, np.maximum(np.rint(np.where(ok, t_s, 0.0) * 1e9), 0), 0).astype(np.uint64)
+        for channel, sequence, log_time in stamped:
+            wrong = np.flatnonzero(~ok[sequence] | (log_time != t_ns[sequence]))
+            if wrong.size:
+                k = int(sequence[wrong[0]])
+                raise TraceError(f"{path}: inconsistent trace: on {channel.topic}, frame {k}'s message is logged at "
+                                 f"{int(log_time[wrong[0]])} ns, and its t_s is {float(t_s[k])!r} s")
     return out
 
 
@@ -614,11 +645,33 @@ def _text_attachment(path: Path, rec: _Records, name: str) -> str:
         raise TraceError(f"{path}: attachment {name!r} is not UTF-8 text") from None
 
 
+def _check_data_attachment(path: Path, rec: _Records, columns: tuple[str, ...], data: np.ndarray) -> None:
+    """Formats 1 and 2: the raw data attachment must hold the channels' data bit for bit."""
+    raw = rec.attachments.get(DATA_ATTACHMENT)
+    if raw is None:
+        raise TraceError(f"{path}: no {DATA_ATTACHMENT!r} attachment")
+    frames = data.shape[0]
+    if len(raw.data) != frames * len(columns) * 8:
+        raise TraceError(
+            f"{path}: attachment {DATA_ATTACHMENT!r} holds {len(raw.data)} bytes, not {frames} x {len(columns)} float64"
+        )
+    attached = np.frombuffer(bytes(raw.data), dtype="<f8").reshape(frames, len(columns))
+    differ = attached.view(np.uint64) != data.view(np.uint64)
+    if differ.any():
+        k, c = (int(i) for i in np.argwhere(differ)[0])
+        raise TraceError(
+            f"{path}: inconsistent trace: at frame {k}, column {columns[c]} the channels hold "
+            f"{float(data[k, c])!r} and the data attachment {float(attached[k, c])!r}"
+        )
+
+
 def read_trace(path: str | Path) -> Trace:
     """Read a trace written by :func:`write_trace`.
 
-    Every checksum is checked, and the per-frame channels must agree bit for bit with the data
-    array (about 0.15 s for a 7,400-frame episode). Format 1 traces (five flat channels) read too.
+    Every checksum is checked, the file must end at its footer, every frame's message must carry its
+    frame's time, and the data the per-frame channels give must be the array written: its digest
+    (format 3), or the data attachment bit for bit (formats 1 and 2). About 0.1 s for a
+    7,400-frame episode. Traces of formats 2 and 1 (five flat channels) read too.
 
     Raises:
         TraceError: the file is missing, not MCAP, truncated, corrupt, not an ast_toolkit trace, of
@@ -639,21 +692,14 @@ def read_trace(path: str | Path) -> Trace:
         json.loads(meta["summary"])
     except (KeyError, ValueError, TypeError) as err:
         raise TraceError(f"{path}: bad {METADATA_NAME!r} metadata ({type(err).__name__}: {err})") from None
+    if version < 1:
+        raise TraceError(f"{path}: bad {METADATA_NAME!r} metadata (format_version {version})")
     if version > FORMAT_VERSION:
         raise TraceError(
             f"{path}: trace format {version} is newer than this toolkit reads ({FORMAT_VERSION}): upgrade ast_toolkit"
         )
     if not all(isinstance(c, str) for c in columns) or len(set(columns)) != len(columns) or frames < 0:
         raise TraceError(f"{path}: bad {METADATA_NAME!r} metadata (columns or frames)")
-
-    raw = rec.attachments.get(DATA_ATTACHMENT)
-    if raw is None:
-        raise TraceError(f"{path}: no {DATA_ATTACHMENT!r} attachment")
-    if len(raw.data) != frames * len(columns) * 8:
-        raise TraceError(
-            f"{path}: attachment {DATA_ATTACHMENT!r} holds {len(raw.data)} bytes, not {frames} x {len(columns)} float64"
-        )
-    data = np.frombuffer(bytes(raw.data), dtype="<f8").reshape(frames, len(columns)).astype(np.float64)
 
     toml_text = _text_attachment(path, rec, SCENARIO_ATTACHMENT)
     try:
@@ -669,14 +715,16 @@ def read_trace(path: str | Path) -> Trace:
     if not isinstance(spec, dict) or not isinstance(spec.get("kind"), str):
         raise TraceError(f'{path}: attachment {POLICY_ATTACHMENT!r} is not a policy spec {{"kind", "params"}}')
 
-    from_channels = _frames_from_channels(path, rec, columns, frames)
-    differ = data.view(np.uint64) != from_channels.view(np.uint64)
-    if differ.any():
-        k, c = (int(i) for i in np.argwhere(differ)[0])
-        raise TraceError(
-            f"{path}: inconsistent trace: at frame {k}, column {columns[c]} the channels hold "
-            f"{float(from_channels[k, c])!r} and the data attachment {float(data[k, c])!r}"
-        )
+    data = _frames_from_channels(path, rec, columns, frames)
+    if version >= 3:
+        digest = data_sha256(data)
+        if meta.get("data_sha256") != digest:
+            raise TraceError(
+                f"{path}: inconsistent trace: the data its /frame messages hold is not the data written "
+                f"(SHA-256 {digest}, recorded {meta.get('data_sha256', '(none)')})"
+            )
+    else:
+        _check_data_attachment(path, rec, columns, data)
 
     return Trace(
         path=path,
