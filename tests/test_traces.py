@@ -567,11 +567,103 @@ def test_view_save_writes_an_rrd_that_rerun_verifies(bangbang_trace, tmp_path):
     for entity in ("/lanes/order/com", "/lanes/order/mon", "/monitor/d", "/monitor/threshold",
                    "/adversary/u/adversary", "/adversary/delay/mon_delay", "/aircraft/height/h_agl_ft",
                    "/aircraft/vertical_speed/hdot_fps", "/aircraft/pitch/theta", "/lanes/mode/com", "/lanes/mode/mon",
-                   "/world/aircraft", "/world/path", "/events"):
+                   "/world/aircraft", "/world/path", "/events", "/lanes/integrator/com", "/lanes/integrator/mon",
+                   "/monitor_count/count", "/aircraft/pitch_rate/q", "/aircraft/wow/main", "/monitor/trip"):
         assert f"- {entity} -" in printed, entity
     for view_name in ("δq_COM and δq_MON", "threshold, deg", "Δt: MON sampling delay", "lane modes",
-                      "flight path and pose", "pitch θ", "events"):
+                      "flight path and pose", "pitch θ", "events", "lane integrators", "monitor count",
+                      "pitch rate q", "main-gear weight on wheels"):
         assert view_name in printed, view_name
+
+
+def _rrd(path: Path) -> tuple[dict[str, dict[str, list]], dict[str, dict[str, list]], list[dict[str, list]]]:
+    """An .rrd read back with rerun's chunk reader: (temporal columns per entity, time-sorted, with
+    ``sim_time`` in ns; static columns per entity; the blueprint's views: class, name, origin, contents)."""
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    temporal: dict[str, dict[str, list]] = {}
+    static: dict[str, dict[str, list]] = {}
+    for chunk in reader.stream():
+        batch = chunk.to_record_batch()
+        cols = {f.name: (batch.column(i).cast(pa.int64()) if f.name == "sim_time" else batch.column(i)).to_pylist()
+                for i, f in enumerate(batch.schema) if f.name != "rerun.controls.RowId"}
+        into = (static if chunk.is_static else temporal).setdefault(chunk.entity_path, {})
+        for name, values in cols.items():
+            into.setdefault(name, []).extend(values)
+    for cols in temporal.values():
+        order = np.argsort(cols["sim_time"], kind="stable")
+        for name in cols:
+            cols[name] = [cols[name][i] for i in order]
+    (blueprint,) = reader.blueprints()
+    views: dict[str, dict[str, list]] = {}
+    for chunk in reader.stream(store=blueprint):
+        if not chunk.entity_path.startswith("/view/"):
+            continue
+        batch = chunk.to_record_batch()
+        view = views.setdefault(chunk.entity_path.split("/")[2], {})
+        for i, f in enumerate(batch.schema):
+            if f.name.startswith(("ViewBlueprint:", "ViewContents:")):
+                view[f.name.split(":")[1]] = batch.column(i).to_pylist()[-1]
+    return temporal, static, list(views.values())
+
+
+def test_the_rerun_blueprint_shows_integrators_count_q_weight_on_wheels_and_marks_the_trip(bangbang_trace, tmp_path):
+    """What the viewer gets, read back from the .rrd: the new plots hold the trace's columns bit for
+    bit, every time plot has a red cross at the trip frame on its first series, and the blueprint
+    lays them out (views by class, name, origin and contents)."""
+    from ast_toolkit.traces.view import TIME_PLOTS, save_rrd
+
+    tr = read_trace(bangbang_trace)
+    temporal, static, views = _rrd(save_rrd(tr, tmp_path / "bangbang.rrd"))
+    t_ns = [round(t * 1e9) for t in tr["t_s"]]
+    for entity, column in (("/lanes/integrator/com", "com_integrator_deg"), ("/lanes/integrator/mon", "mon_integrator_deg"),
+                           ("/monitor_count/count", "monitor_count"), ("/aircraft/pitch_rate/q", "q_dps"),
+                           ("/aircraft/pitch_rate/mon_q", "mon_q_dps"), ("/monitor/d", "d_deg")):
+        assert temporal[entity]["sim_time"] == t_ns, entity
+        assert np.array_equal(_bits(np.array(temporal[entity]["Scalars:scalars"]).ravel()), _bits(tr[column])), entity
+    assert temporal["/monitor_count/confirm"]["Scalars:scalars"] == [[5.0]] * tr.frames  # confirm_frames
+    assert static["/monitor_count/confirm"]["SeriesLines:names"] == [["trips at 5 frames"]]
+    # The trip: frame 5 (t = 0.05 s), the monitor_trip event's time; count 5 = confirm_frames.
+    (trip,) = [e for e in tr.events if e.kind == "monitor_trip"]
+    assert trip.time_s == tr["t_s"][5] and tr["tripped"][4] == 0.0 and tr["tripped"][5] == 1.0
+    first_series = {"/lanes/order": "/lanes/order/com", "/lanes/integrator": "/lanes/integrator/com",
+                    "/monitor": "/monitor/d", "/monitor_count": "/monitor_count/count",
+                    "/adversary/u": "/adversary/u/adversary", "/adversary/delay": "/adversary/delay/mon_delay",
+                    "/aircraft/height": "/aircraft/height/h_agl_ft", "/aircraft/vertical_speed": "/aircraft/vertical_speed/hdot_fps",
+                    "/aircraft/pitch": "/aircraft/pitch/theta", "/aircraft/pitch_rate": "/aircraft/pitch_rate/q"}
+    assert sorted(first_series) == sorted(origin for origin, _ in TIME_PLOTS)
+    for origin, series in first_series.items():
+        marker = temporal[f"{origin}/trip"]
+        assert marker["sim_time"] == [t_ns[5]], origin
+        assert marker["Scalars:scalars"] == [temporal[series]["Scalars:scalars"][5]], origin
+        assert static[f"{origin}/trip"]["SeriesPoints:markers"] == [[4]], origin  # MarkerShape.Cross
+        assert static[f"{origin}/trip"]["SeriesPoints:names"] == [["monitor trip"]], origin
+    assert temporal["/monitor_count/trip"]["Scalars:scalars"] == [[5.0]]
+    assert temporal["/aircraft/wow/main"]["StateChange:state"] == [["AIR"]]  # 1,000 ft up, 6 frames
+
+    by_origin = {v["space_origin"][0]: v for v in views}
+    for origin, name in TIME_PLOTS:
+        assert by_origin[origin]["class_identifier"] == ["TimeSeries"] and by_origin[origin]["display_name"] == [name]
+        assert by_origin[origin]["query"] == ["$origin/**"]  # the trip marker, <origin>/trip, included
+    states = by_origin["/"]
+    assert states["class_identifier"] == ["StateTimeline"]
+    assert states["query"] == ["/lanes/mode/**", "/aircraft/wow/**"]
+    assert "lane integrators" in by_origin["/lanes/integrator"]["display_name"][0]
+
+
+def test_the_weight_on_wheels_timeline_follows_the_main_gear_and_no_trip_no_marker(nominal, scenario, tmp_path):
+    from ast_toolkit.traces.view import save_rrd
+
+    path = write_trace(tmp_path / "nominal.mcap", nominal, scenario, NOMINAL, seed=0)
+    temporal, _, _ = _rrd(save_rrd(read_trace(path), tmp_path / "nominal.rrd"))
+    wow = nominal["main_wow"]
+    changes = np.flatnonzero(np.r_[True, wow[1:] != wow[:-1]])
+    assert len(changes) >= 2 and wow[0] == 0.0  # in the air, then on the ground (bounces: more changes)
+    assert temporal["/aircraft/wow/main"]["sim_time"] == [round(nominal["t_s"][k] * 1e9) for k in changes]
+    assert temporal["/aircraft/wow/main"]["StateChange:state"] == [["GROUND" if wow[k] else "AIR"] for k in changes]
+    assert not nominal["tripped"].any() and not [e for e in temporal if e.endswith("/trip")]
 
 
 def test_view_of_a_run_folder_picks_the_failure_or_saves_all(integrator_trace, scenario, tmp_path):

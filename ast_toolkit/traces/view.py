@@ -5,18 +5,27 @@ Everything is logged with :func:`rerun.RecordingStream.send_columns` on one ``si
 180x slower. The blueprint (:func:`trace_blueprint`) shows:
 
 * δq_COM and δq_MON, the lanes' elevator orders (deg), in one plot;
+* both lanes' integrators (deg), in one plot;
 * d = |δq_COM - δq_MON| with the monitor threshold (deg);
+* the monitor's count of consecutive frames with d above the threshold, with the count at which
+  it trips (``monitor.confirm_frames``);
 * the adversary's u (deg/s, with the command the lanes sampled) and Δt, the MON delay (ms);
 * height above ground (ft; the centre of gravity's, and the main gears' radio altitude) and
-  vertical speed (ft/s); pitch (deg);
-* both lanes' modes as a state timeline;
+  vertical speed (ft/s); pitch θ (deg) and pitch rate q (deg/s, the true one and MON's sample);
+* both lanes' modes and the main gear's weight on wheels as a state timeline;
 * the 3D flight path (x = distance flown, ft; z = height, ft) with the aircraft's pose, its
   position and pitch attitude, frame by frame;
 * the events as a text log.
 
-Entity paths: ``/lanes/order/{com,mon}``, ``/monitor/{d,threshold}``, ``/adversary/u/...``,
+Every time plot of a trace whose monitor tripped marks the trip: a red cross on the plot's first
+series at the trip frame (the first with ``tripped`` set), on a ``trip`` entity of its own.
+
+Entity paths: ``/lanes/order/{com,mon}``, ``/lanes/integrator/{com,mon}``,
+``/monitor/{d,threshold}``, ``/monitor_count/{count,confirm}``, ``/adversary/u/...``,
 ``/adversary/delay/mon_delay``, ``/aircraft/height/...``, ``/aircraft/vertical_speed/hdot_fps``,
-``/aircraft/pitch/theta``, ``/lanes/mode/{com,mon}``, ``/world/...``, ``/events``.
+``/aircraft/pitch/theta``, ``/aircraft/pitch_rate/{q,mon_q}``, ``/lanes/mode/{com,mon}``,
+``/aircraft/wow/main``, ``/world/...``, ``/events``; the trip markers ``<plot origin>/trip``
+(e.g. ``/monitor/trip``).
 """
 
 from __future__ import annotations
@@ -45,6 +54,22 @@ _COM_COLOR = (31, 119, 180)
 _MON_COLOR = (255, 127, 14)
 _THRESHOLD_COLOR = (214, 39, 40)
 _MODE_COLORS = {Mode.FLIGHT: (44, 160, 44), Mode.FLARE: (255, 187, 51), Mode.GROUND: (140, 86, 75)}
+#: Main-gear weight on wheels: state name, label, colour, for main_wow 0 and 1.
+_WOW_STATES = (("AIR", "main gear in the air", (135, 206, 235)), ("GROUND", "main gear on the ground", (140, 86, 75)))
+#: The time plots: origin, view name (each gets a trip marker, ``<origin>/trip``).
+TIME_PLOTS: tuple[tuple[str, str], ...] = (
+    ("/lanes/order", "δq_COM and δq_MON: lane orders, deg"),
+    ("/lanes/integrator", "∫ COM and ∫ MON: lane integrators, deg"),
+    ("/monitor", "d = |δq_COM − δq_MON| and threshold, deg"),
+    ("/monitor_count", "monitor count: consecutive frames with d above the threshold"),
+    ("/adversary/u", "u: pitch-rate set-point, deg/s"),
+    ("/adversary/delay", "Δt: MON sampling delay, ms"),
+    ("/aircraft/height", "height above ground, ft"),
+    ("/aircraft/vertical_speed", "vertical speed, ft/s"),
+    ("/aircraft/pitch", "pitch θ, deg"),
+    ("/aircraft/pitch_rate", "pitch rate q, deg/s"),
+)
+_TRIP_COLOR = (214, 39, 40)
 #: A320 outline for the 3D pose, ft: fuselage, wing, fin (centre, half size) in body axes (x nose).
 _BODY = (((0.0, 0.0, 0.0), (61.5, 6.5, 6.5)), ((2.0, 0.0, -2.0), (7.0, 55.9, 1.0)),
          ((-52.0, 0.0, 14.0), (7.0, 0.8, 10.0)))
@@ -61,33 +86,40 @@ def trace_blueprint(trace: Trace) -> rrb.Blueprint:
     whole = rr.TimeRange(start=rr.TimeRangeBoundary.absolute(seconds=0.0),
                          end=rr.TimeRangeBoundary.absolute(seconds=end_s))
 
-    def plot(origin: str, name: str) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(origin=origin, name=name,
-                                  axis_x=rrb.TimeAxis(view_range=whole))
+    names = dict(TIME_PLOTS)
+
+    def plot(origin: str) -> rrb.TimeSeriesView:
+        return rrb.TimeSeriesView(origin=origin, name=names[origin], axis_x=rrb.TimeAxis(view_range=whole))
 
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                plot("/lanes/order", "δq_COM and δq_MON: lane orders, deg"),
-                plot("/monitor", "d = |δq_COM − δq_MON| and threshold, deg"),
-                plot("/adversary/u", "u: pitch-rate set-point, deg/s"),
-                plot("/adversary/delay", "Δt: MON sampling delay, ms"),
-                rrb.StateTimelineView(origin="/lanes/mode", name="lane modes",
+                plot("/lanes/order"),
+                plot("/lanes/integrator"),
+                plot("/monitor"),
+                plot("/monitor_count"),
+                rrb.Horizontal(plot("/adversary/u"), plot("/adversary/delay")),
+                rrb.StateTimelineView(origin="/", contents=["/lanes/mode/**", "/aircraft/wow/**"],
+                                      name="lane modes and main-gear weight on wheels",
                                       time_view=rrb.TimeAxis(view_range=whole)),
             ),
             rrb.Vertical(
                 rrb.Spatial3DView(origin="/world", name="flight path and pose (x: distance flown, z: height, ft)"),
-                rrb.Horizontal(
-                    plot("/aircraft/height", "height above ground, ft"),
-                    plot("/aircraft/vertical_speed", "vertical speed, ft/s"),
-                ),
-                plot("/aircraft/pitch", "pitch θ, deg"),
+                rrb.Horizontal(plot("/aircraft/height"), plot("/aircraft/vertical_speed")),
+                rrb.Horizontal(plot("/aircraft/pitch"), plot("/aircraft/pitch_rate")),
                 rrb.TextLogView(origin="/events", name="events"),
+                row_shares=[3, 2, 2, 2],
             ),
             column_shares=[1, 1],
         ),
         collapse_panels=False,
     )
+
+
+def trip_frame(trace: Trace) -> int | None:
+    """The frame the monitor tripped at (the first with ``tripped`` set), or None."""
+    tripped = np.flatnonzero(trace["tripped"] != 0.0)
+    return int(tripped[0]) if tripped.size else None
 
 
 def _style(rec: rr.RecordingStream, path: str, name: str, color: tuple[int, int, int], width: float = 1.5) -> None:
@@ -114,9 +146,15 @@ def log_trace(trace: Trace, rec: rr.RecordingStream) -> None:
 
     series("/lanes/order/com", trace["com_order_deg"], "δq_COM", _COM_COLOR)
     series("/lanes/order/mon", trace["mon_order_deg"], "δq_MON", _MON_COLOR)
+    series("/lanes/integrator/com", trace["com_integrator_deg"], "∫ COM", _COM_COLOR)
+    series("/lanes/integrator/mon", trace["mon_integrator_deg"], "∫ MON", _MON_COLOR)
     threshold = trace.scenario.monitor.threshold_deg
     series("/monitor/d", trace["d_deg"], "d", (148, 103, 189), 2.0)
     series("/monitor/threshold", np.full_like(t_s, threshold), f"threshold {threshold:g} deg", _THRESHOLD_COLOR, 1.0)
+    confirm = trace.scenario.monitor.confirm_frames
+    series("/monitor_count/count", trace["monitor_count"], "count", (148, 103, 189), 2.0)
+    series("/monitor_count/confirm", np.full_like(t_s, float(confirm)), f"trips at {confirm} frames",
+           _THRESHOLD_COLOR, 1.0)
     series("/adversary/u/adversary", trace["u_adv_dps"], "u (adversary)", (23, 190, 207))
     series("/adversary/u/command", trace["u_cmd_dps"], "u_cmd (operator + adversary)", (127, 127, 127), 1.0)
     series("/adversary/delay/mon_delay", trace["delay_s"] * 1000.0, "Δt", (188, 189, 34))
@@ -124,6 +162,29 @@ def log_trace(trace: Trace, rec: rr.RecordingStream) -> None:
     series("/aircraft/height/ra_ft", trace["ra_ft"], "radio altitude (main gears)", (127, 127, 127), 1.0)
     series("/aircraft/vertical_speed/hdot_fps", trace["hdot_fps"], "vertical speed", (214, 39, 40))
     series("/aircraft/pitch/theta", trace["theta_deg"], "θ", (44, 160, 44))
+    series("/aircraft/pitch_rate/q", trace["q_dps"], "q", (44, 160, 44))
+    series("/aircraft/pitch_rate/mon_q", trace["mon_q_dps"], "q sampled by MON (Δt late)", _MON_COLOR, 1.0)
+
+    k = trip_frame(trace)
+    if k is not None:  # a cross on each time plot's first series, at the trip frame
+        for origin, value in _trip_values(trace, k).items():
+            path = f"{origin}/trip"
+            rec.log(path, rr.SeriesPoints(colors=[_TRIP_COLOR], markers=["cross"], names=["monitor trip"],
+                                          marker_sizes=[8.0]), static=True)
+            rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t_s[k:k + 1])],
+                             columns=rr.Scalars.columns(scalars=[value]))
+
+    rec.log("/aircraft/wow/main", rr.StateConfiguration(
+        values=[v for v, _, _ in _WOW_STATES], labels=[lab for _, lab, _ in _WOW_STATES],
+        colors=[c for _, _, c in _WOW_STATES],
+    ), static=True)
+    wow = (trace["main_wow"] != 0.0).astype(np.int64)
+    if wow.size:
+        change = np.flatnonzero(np.r_[True, wow[1:] != wow[:-1]])
+        rec.send_columns(
+            "/aircraft/wow/main", indexes=[rr.TimeColumn(TIMELINE, duration=t_s[change])],
+            columns=rr.StateChange.columns(state=[_WOW_STATES[w][0] for w in wow[change]]),
+        )
 
     modes = [m.name for m in Mode]
     for lane in ("com", "mon"):
@@ -171,6 +232,22 @@ def log_trace(trace: Trace, rec: rr.RecordingStream) -> None:
             "/events", indexes=[rr.TimeColumn(TIMELINE, duration=[ev.time_s for ev in trace.events])],
             columns=rr.TextLog.columns(text=[event_text(ev) for ev in trace.events], level=levels),
         )
+
+
+def _trip_values(trace: Trace, k: int) -> dict[str, float]:
+    """Per time plot (origin), the value its trip marker sits at: its first series' at frame ``k``."""
+    return {
+        "/lanes/order": trace["com_order_deg"][k],
+        "/lanes/integrator": trace["com_integrator_deg"][k],
+        "/monitor": trace["d_deg"][k],
+        "/monitor_count": trace["monitor_count"][k],
+        "/adversary/u": trace["u_adv_dps"][k],
+        "/adversary/delay": trace["delay_s"][k] * 1000.0,
+        "/aircraft/height": trace["h_agl_ft"][k],
+        "/aircraft/vertical_speed": trace["hdot_fps"][k],
+        "/aircraft/pitch": trace["theta_deg"][k],
+        "/aircraft/pitch_rate": trace["q_dps"][k],
+    }
 
 
 def _recording(trace: Trace) -> rr.RecordingStream:
