@@ -22,7 +22,7 @@ class TraceBench:
         frames: frames of the episode.
         rollout_s: wall seconds to fly the episode (the process's simulator already warm).
         write_s: wall seconds of :func:`write_trace` (encoding, compression, fsync, rename).
-        read_s: wall seconds of :func:`read_trace` (every checksum, channels against the array).
+        read_s: wall seconds of :func:`read_trace` (every checksum, the data against its digest).
         size_bytes: the trace file's size.
     """
 

@@ -18,7 +18,7 @@ digest, taken from the episode's array when writing, checks on reading. Format 2
 whole array as a raw attachment, ``episode_data.f64le``, which duplicated the messages and was
 about 60 % of the file; format 3 drops it and compresses its chunks with zstd rather than LZ4
 (LZ4 hardly compresses these messages, their doubles' low bytes being noise): a landing's trace
-is 2.5x smaller.
+is 2.3 to 2.8x smaller.
 
 Writing costs mostly the MCAP writer's per-message work (one message per frame) and setting the
 fields that changed since the previous frame on one reused ``Frame`` (:func:`_frame_payloads`).
@@ -272,8 +272,8 @@ def _write_mcap(
     out: IO[bytes], data: np.ndarray, events: list[Event], scenario_toml: str, policy_json: str,
     metadata: dict[str, str], extra: dict[str, str],
 ) -> None:
-    # zstd chunks (this writer runs it at level 3, no option): 11 % smaller than LZ4's, which
-    # hardly compresses these messages, for a write a few milliseconds longer (README, Traces);
+    # zstd chunks (this writer runs it at level 3, no option): 16 % smaller than LZ4's, which
+    # hardly compresses these messages, for a write 11 % longer (README, Traces);
     # Foxglove and Rerun read both. The writer's default 1 MiB chunks: bigger ones measured no
     # smaller and no faster. The data-section CRC (checked on reading) costs about 1 % of the write.
     writer = McapWriter(out, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True)
