@@ -489,6 +489,7 @@ def test_a_byte_changed_in_the_summary_or_footer_is_caught_by_the_summary_checks
     assert "summary section's checksum does not match" in message  # the last one: in the CRC itself
     result = runner.invoke(app, ["replay", str(tmp_path / f"flipped_at_{start}.mcap")])
     assert result.exit_code == 2 and "summary section's checksum does not match" in result.output, result.output
+    assert result.output.startswith("error: ") and result.output.count("\n") == 1  # one line
     assert "Traceback" not in result.output
 
 
@@ -510,7 +511,8 @@ def test_a_trace_must_end_at_its_footer_exit_2(case, expected, bangbang_trace, t
         read_metadata(path)
     result = runner.invoke(app, ["replay", str(path)])
     assert result.exit_code == 2, result.output
-    assert expected in result.output.replace("\n", " ").replace("  ", " ") and "Traceback" not in result.output
+    assert result.output.startswith(f"error: {path}: corrupt MCAP file: ") and result.output.count("\n") == 1
+    assert expected in result.output and "Traceback" not in result.output
     assert isinstance(result.exception, SystemExit)
 
 
