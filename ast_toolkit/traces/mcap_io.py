@@ -273,7 +273,7 @@ def _write_mcap(
     metadata: dict[str, str], extra: dict[str, str],
 ) -> None:
     # zstd chunks (this writer runs it at level 3, no option): 16 % smaller than LZ4's, which
-    # hardly compresses these messages, for a write 11 % longer (README, Traces);
+    # hardly compresses these messages, for a write 1.1-1.3x as long (README, Traces);
     # Foxglove and Rerun read both. The writer's default 1 MiB chunks: bigger ones measured no
     # smaller and no faster. The data-section CRC (checked on reading) costs about 1 % of the write.
     writer = McapWriter(out, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True)
