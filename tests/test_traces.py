@@ -606,7 +606,7 @@ def _rrd(path: Path) -> tuple[dict[str, dict[str, list]], dict[str, dict[str, li
         batch = chunk.to_record_batch()
         view = views.setdefault(chunk.entity_path.split("/")[2], {})
         for i, f in enumerate(batch.schema):
-            if f.name.startswith(("ViewBlueprint:", "ViewContents:")):
+            if f.name.startswith(("ViewBlueprint:", "ViewContents:", "TimeAxis:")):
                 view[f.name.split(":")[1]] = batch.column(i).to_pylist()[-1]
     return temporal, static, list(views.values())
 
@@ -649,6 +649,8 @@ def test_the_rerun_blueprint_shows_integrators_count_q_weight_on_wheels_and_mark
     for origin, name in TIME_PLOTS:
         assert by_origin[origin]["class_identifier"] == ["TimeSeries"] and by_origin[origin]["display_name"] == [name]
         assert by_origin[origin]["query"] == ["$origin/**"]  # the trip marker, <origin>/trip, included
+        (shown,) = by_origin[origin]["view_range"]  # the whole episode, and a margin: the trip is its last frame
+        assert shown["start"] == 0 and shown["end"] > t_ns[-1] == t_ns[5], origin  # ns
     states = by_origin["/"]
     assert states["class_identifier"] == ["StateTimeline"]
     assert states["query"] == ["/lanes/mode/**", "/aircraft/wow/**"]

@@ -79,12 +79,14 @@ def trace_blueprint(trace: Trace) -> rrb.Blueprint:
     """The layout of one trace's recording (entity paths as in the module docstring).
 
     Every time plot first shows the whole episode (Rerun's default is a window around the time
-    cursor); the 3D view starts framing the whole flight path (zoom in on the aircraft for its pitch).
+    cursor), and 2 % more: a trip that stops the episode is its last frame, and its marker would be
+    cut in half at the plot's edge. The 3D view starts framing the whole flight path (zoom in on the
+    aircraft for its pitch).
     """
     t_s = trace["t_s"]
     end_s = float(t_s[-1]) if t_s.size else 1.0
     whole = rr.TimeRange(start=rr.TimeRangeBoundary.absolute(seconds=0.0),
-                         end=rr.TimeRangeBoundary.absolute(seconds=end_s))
+                         end=rr.TimeRangeBoundary.absolute(seconds=end_s * 1.02 + 0.01))
 
     names = dict(TIME_PLOTS)
 
@@ -102,6 +104,7 @@ def trace_blueprint(trace: Trace) -> rrb.Blueprint:
                 rrb.StateTimelineView(origin="/", contents=["/lanes/mode/**", "/aircraft/wow/**"],
                                       name="lane modes and main-gear weight on wheels",
                                       time_view=rrb.TimeAxis(view_range=whole)),
+                row_shares=[2, 2, 2, 2, 2, 3],
             ),
             rrb.Vertical(
                 rrb.Spatial3DView(origin="/world", name="flight path and pose (x: distance flown, z: height, ft)"),
@@ -170,7 +173,7 @@ def log_trace(trace: Trace, rec: rr.RecordingStream) -> None:
         for origin, value in _trip_values(trace, k).items():
             path = f"{origin}/trip"
             rec.log(path, rr.SeriesPoints(colors=[_TRIP_COLOR], markers=["cross"], names=["monitor trip"],
-                                          marker_sizes=[8.0]), static=True)
+                                          marker_sizes=[10.0]), static=True)
             rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t_s[k:k + 1])],
                              columns=rr.Scalars.columns(scalars=[value]))
 
