@@ -7,6 +7,7 @@ with other tests) brings touchdown, mode-change and ground-spoiler events.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -34,11 +35,19 @@ from ast_toolkit.sim.attacks import BangBang, Integrator
 from ast_toolkit.sim.core import rollout
 from ast_toolkit.sim.episode import COLUMN_INDEX, COLUMNS, Event
 from ast_toolkit.traces import TraceError, read_trace, write_trace
-from ast_toolkit.traces.mcap_io import _frame_payloads
+from ast_toolkit.traces.mcap_io import _frame_payloads, read_metadata
 from ast_toolkit.traces.schema import FRAME_COLUMNS, FRAME_GROUPS, FrameMessage, message_class
 
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()
+#: A format-2 trace (one /frame channel, LZ4 chunks, the data again as the raw attachment
+#: episode_data.f64le), written by the code of commit 7f5107e (run with that tree on PYTHONPATH):
+#:   sc = load_scenario("scenarios/a320_landing.toml").with_updates(
+#:       {"aircraft.h_agl_ft": 200.0, "monitor.threshold_deg": 0.5})
+#:   write_trace("tests/data/trace_format2.mcap", rollout(Integrator(), sc, 0), sc, Integrator(), seed=0,
+#:               attacker="scripted", extra_metadata={"episode": 1})
+#: 60 frames (the integrator trips the lowered threshold), 41 kB.
+FORMAT2_TRACE = ROOT / "tests" / "data" / "trace_format2.mcap"
 
 
 def _bits(a: np.ndarray) -> np.ndarray:
@@ -177,6 +186,8 @@ def _format1_copy(trace_path: Path, out: Path) -> Path:
         attachments = [(a.name, a.media_type, bytes(a.data)) for a in reader.iter_attachments()]
         events = [(ch.topic, m) for _, ch, m in reader.iter_messages(topics=["/events", "/log"])]
     metadata["ast_toolkit.trace"]["format_version"] = "1"
+    del metadata["ast_toolkit.trace"]["data_sha256"]
+    attachments.append(("episode_data.f64le", "application/octet-stream", tr.data.astype("<f8").tobytes()))
     old_topics = {"aircraft": "/aircraft", "adversary": "/adversary", "com": "/lane/com", "mon": "/lane/mon",
                   "monitor": "/monitor"}
     with open(out, "wb") as f:
@@ -222,6 +233,89 @@ def test_a_format_1_trace_still_reads_and_replays(integrator_trace, integrator, 
     assert result.exit_code == 0 and "replay identical bit for bit" in result.output, result.output
 
 
+def test_a_format_2_trace_still_reads_and_replays(scenario):
+    """Traces of format 2, written by the code before format 3 (fixture above), read and replay."""
+    with open(FORMAT2_TRACE, "rb") as f:
+        reader = make_reader(f)
+        assert [a.name for a in reader.iter_attachments()] == ["scenario.toml", "policy.json", "episode_data.f64le"]
+        assert {c.compression for c in reader.get_summary().chunk_indexes} == {"lz4"}
+    tr = read_trace(FORMAT2_TRACE)
+    assert tr.metadata["format_version"] == "2" and "data_sha256" not in tr.metadata
+    assert tr.frames == 60 and tr.columns == COLUMNS and [e.kind for e in tr.events] == ["monitor_trip"]
+    assert tr.extra_metadata == {"episode": "1"} and tr.attacker == "scripted"
+    sc = scenario.with_updates({"aircraft.h_agl_ft": 200.0, "monitor.threshold_deg": 0.5})
+    assert tr.scenario == sc and tr.policy_spec == Integrator().spec()
+    assert np.array_equal(_bits(tr.data), _bits(rollout(Integrator(), sc, 0).data))
+    result = runner.invoke(app, ["replay", str(FORMAT2_TRACE)])
+    assert result.exit_code == 0 and "replay identical bit for bit: 60 frames" in result.output, result.output
+
+
+def test_a_trace_holds_its_data_once_in_zstd_chunks(nominal, scenario, tmp_path):
+    """Format 3: no raw data attachment beside the /frame messages, which hold the data; zstd chunks.
+    The nominal landing's trace is under 1.5 MB per simulated minute (format 2: 3.4)."""
+    path = write_trace(tmp_path / "nominal.mcap", nominal, scenario, NOMINAL, seed=0)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        assert [a.name for a in reader.iter_attachments()] == ["scenario.toml", "policy.json"]
+        chunks = reader.get_summary().chunk_indexes
+        assert chunks and {c.compression for c in chunks} == {"zstd"}
+    size_mb_per_min = path.stat().st_size / 1e6 / (nominal.frames * scenario.fcc.frame_s / 60)
+    assert 0.8 < size_mb_per_min < 1.5, size_mb_per_min
+    tr = read_trace(path)
+    assert tr.metadata["format_version"] == "3"
+    assert tr.metadata["data_sha256"] == hashlib.sha256(nominal.data.astype("<f8").tobytes()).hexdigest()
+    assert np.array_equal(_bits(tr.data), _bits(nominal.data))
+
+
+def _rewritten(trace_path: Path, out: Path, frame: int, payload=None, log_time_ns: int | None = None) -> Path:
+    """The trace copied record by record, with one /frame message's payload or log time replaced."""
+    with open(trace_path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        attachments = [(a.name, a.media_type, bytes(a.data)) for a in reader.iter_attachments()]
+        messages = list(reader.iter_messages(log_time_order=False))
+    with open(out, "wb") as f:
+        w = McapWriter(f)
+        w.start()
+        for name, meta in metadata.items():
+            w.add_metadata(name, meta)
+        for name, media_type, data in attachments:
+            w.add_attachment(0, 0, name, media_type, data)
+        sids = {i: w.register_schema(sc.name, sc.encoding, sc.data) for i, sc in summary.schemas.items()}
+        cids = {i: w.register_channel(ch.topic, ch.message_encoding, sids[ch.schema_id], ch.metadata)
+                for i, ch in summary.channels.items()}
+        for _, ch, m in messages:
+            data, log_time = m.data, m.log_time
+            if ch.topic == "/frame" and m.sequence == frame:
+                data = data if payload is None else payload(data)
+                log_time = log_time if log_time_ns is None else log_time_ns
+            w.add_message(cids[ch.id], log_time, data, m.publish_time, m.sequence)
+        w.finish()
+    return out
+
+
+def test_a_frame_message_that_is_not_the_data_written_is_an_inconsistent_trace_exit_2(integrator_trace, tmp_path):
+    """The metadata's digest of the episode's array catches a /frame message that holds another value
+    (a rewrite with valid checksums), and each message must be logged at its frame's t_s."""
+    def nudged(data: bytes) -> bytes:
+        msg = FrameMessage.FromString(data)
+        msg.monitor.d_deg = np.nextafter(msg.monitor.d_deg, np.inf)
+        return msg.SerializeToString()
+
+    assert read_trace(_rewritten(integrator_trace, tmp_path / "same.mcap", 100)).frames == 445  # the copy reads
+    path = _rewritten(integrator_trace, tmp_path / "nudged.mcap", 100, payload=nudged)
+    with pytest.raises(TraceError, match=r"inconsistent trace: the data its /frame messages hold is not the data written"):
+        read_trace(path)
+    result = runner.invoke(app, ["replay", str(path)])
+    assert result.exit_code == 2 and "inconsistent trace" in result.output and "Traceback" not in result.output
+
+    t_ns = round(read_trace(integrator_trace)["t_s"][100] * 1e9)
+    path = _rewritten(integrator_trace, tmp_path / "late.mcap", 100, log_time_ns=t_ns + 1)
+    with pytest.raises(TraceError, match=rf"on /frame, frame 100's message is logged at {t_ns + 1} ns, and its t_s is 1\.0"):
+        read_trace(path)
+
+
 def test_rerun_decodes_every_channel_of_the_mcap(integrator_trace, tmp_path):
     """Rerun opens MCAP itself: its protobuf decoder must take our channels, not the raw fallback,
     and take the nested Frame apart into its groups' fields."""
@@ -265,7 +359,7 @@ for target in sys.argv[2:]:
 
 def test_a_write_that_fails_midway_leaves_no_file_and_keeps_the_old_one(integrator_trace, tmp_path):
     """A real failure: the file-size limit stops the write after 20 kB, in the middle of the trace."""
-    assert integrator_trace.stat().st_size > 100_000
+    assert integrator_trace.stat().st_size > 60_000
     old = tmp_path / "old.mcap"
     shutil.copy(integrator_trace, old)
     before = old.read_bytes()
@@ -370,6 +464,58 @@ def test_replay_of_an_unreadable_file_is_one_clear_message_exit_2(case, expected
     assert isinstance(result.exception, SystemExit)
 
 
+def _summary_start(raw: bytes) -> int:
+    """The footer's summary_start: the footer is the last 29 bytes before the closing 8-byte magic."""
+    return struct.unpack("<Q", raw[-8 - 20: -8 - 12])[0]
+
+
+def test_a_byte_changed_in_the_summary_or_footer_is_caught_by_the_summary_checksum(bangbang_trace, tmp_path):
+    """mcap's reader skips the summary when reading through and checks no summary CRC: flipping a
+    byte anywhere from the summary's start to the footer's CRC was accepted, whatever it hit."""
+    raw = bangbang_trace.read_bytes()
+    start, crc_at = _summary_start(raw), len(raw) - 8 - 4
+    positions = sorted({*np.linspace(start, crc_at + 3, 12).astype(int).tolist(), crc_at - 9})  # last: in summary_start
+    assert positions[0] == start and positions[-1] == crc_at + 3 and len(positions) == 13
+    for at in positions:
+        path = tmp_path / f"flipped_at_{at}.mcap"
+        path.write_bytes(raw[:at] + bytes([raw[at] ^ 0x10]) + raw[at + 1:])
+        for read in (read_trace, read_metadata):
+            with pytest.raises(TraceError) as err:
+                read(path)
+            message = str(err.value)
+            assert message.startswith(f"{path}: corrupt MCAP file: ") and "\n" not in message, (at, message)
+            assert ("summary section's checksum does not match" in message
+                    or "footer points outside the file" in message), (at, message)
+    assert "summary section's checksum does not match" in message  # the last one: in the CRC itself
+    result = runner.invoke(app, ["replay", str(tmp_path / f"flipped_at_{start}.mcap")])
+    assert result.exit_code == 2 and "summary section's checksum does not match" in result.output, result.output
+    assert result.output.startswith("error: ") and result.output.count("\n") == 1  # one line
+    assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize("case, expected", [
+    ("trailing", "8 bytes follow its footer (stray bytes)"),
+    ("doubled", "bytes follow its footer (another MCAP file: two files joined?)"),
+])
+def test_a_trace_must_end_at_its_footer_exit_2(case, expected, bangbang_trace, tmp_path):
+    raw = bangbang_trace.read_bytes()
+    path = tmp_path / f"{case}.mcap"
+    path.write_bytes(raw + (b"garbage!" if case == "trailing" else raw))
+    with pytest.raises(TraceError) as err:
+        read_trace(path)
+    assert str(err.value).startswith(f"{path}: corrupt MCAP file: ") and expected in str(err.value)
+    assert "\n" not in str(err.value)
+    if case == "doubled":
+        assert f"{len(raw)} bytes follow its footer" in str(err.value)
+    with pytest.raises(TraceError, match="corrupt MCAP file"):  # the summary read alone (best_trace's)
+        read_metadata(path)
+    result = runner.invoke(app, ["replay", str(path)])
+    assert result.exit_code == 2, result.output
+    assert result.output.startswith(f"error: {path}: corrupt MCAP file: ") and result.output.count("\n") == 1
+    assert expected in result.output and "Traceback" not in result.output
+    assert isinstance(result.exception, SystemExit)
+
+
 def _patch_attachment_double(trace_path: Path, frame: int, column: str, value: float) -> bytes:
     """The trace's bytes with one double of the data attachment replaced; (fix_crc) see below."""
     raw = bytearray(trace_path.read_bytes())
@@ -392,15 +538,16 @@ def _fix_data_section_crc(raw: bytes) -> bytes:
     return raw[: summary_start - 4] + struct.pack("<I", crc) + raw[summary_start:]
 
 
-def test_an_edited_trace_is_caught_by_its_checksum_or_by_the_channels(integrator_trace, tmp_path):
-    edited = _patch_attachment_double(integrator_trace, 100, "d_deg", 9.0)
+def test_an_edited_format_2_trace_is_caught_by_its_checksum_or_by_the_channels(tmp_path):
+    """Format 2 held the data twice: the attachment must agree with the channels bit for bit."""
+    edited = _patch_attachment_double(FORMAT2_TRACE, 30, "d_deg", 9.0)
     path = tmp_path / "edited.mcap"
     path.write_bytes(edited)
     with pytest.raises(TraceError, match="checksum does not match"):
         read_trace(path)
     # With the checksum made to match, the channels still hold the flown value: inconsistent trace.
     path.write_bytes(_fix_data_section_crc(edited))
-    with pytest.raises(TraceError, match=r"inconsistent trace: at frame 100, column d_deg .* attachment 9\.0"):
+    with pytest.raises(TraceError, match=r"inconsistent trace: at frame 30, column d_deg .* attachment 9\.0"):
         read_trace(path)
     result = runner.invoke(app, ["replay", str(path)])
     assert result.exit_code == 2 and "inconsistent trace" in result.output and "Traceback" not in result.output
@@ -422,11 +569,105 @@ def test_view_save_writes_an_rrd_that_rerun_verifies(bangbang_trace, tmp_path):
     for entity in ("/lanes/order/com", "/lanes/order/mon", "/monitor/d", "/monitor/threshold",
                    "/adversary/u/adversary", "/adversary/delay/mon_delay", "/aircraft/height/h_agl_ft",
                    "/aircraft/vertical_speed/hdot_fps", "/aircraft/pitch/theta", "/lanes/mode/com", "/lanes/mode/mon",
-                   "/world/aircraft", "/world/path", "/events"):
+                   "/world/aircraft", "/world/path", "/events", "/lanes/integrator/com", "/lanes/integrator/mon",
+                   "/monitor_count/count", "/aircraft/pitch_rate/q", "/aircraft/wow/main", "/monitor/trip"):
         assert f"- {entity} -" in printed, entity
     for view_name in ("δq_COM and δq_MON", "threshold, deg", "Δt: MON sampling delay", "lane modes",
-                      "flight path and pose", "pitch θ", "events"):
+                      "flight path and pose", "pitch θ", "events", "lane integrators", "monitor count",
+                      "pitch rate q", "main-gear weight on wheels"):
         assert view_name in printed, view_name
+
+
+def _rrd(path: Path) -> tuple[dict[str, dict[str, list]], dict[str, dict[str, list]], list[dict[str, list]]]:
+    """An .rrd read back with rerun's chunk reader: (temporal columns per entity, time-sorted, with
+    ``sim_time`` in ns; static columns per entity; the blueprint's views: class, name, origin, contents)."""
+    import pyarrow as pa
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(path)
+    temporal: dict[str, dict[str, list]] = {}
+    static: dict[str, dict[str, list]] = {}
+    for chunk in reader.stream():
+        batch = chunk.to_record_batch()
+        cols = {f.name: (batch.column(i).cast(pa.int64()) if f.name == "sim_time" else batch.column(i)).to_pylist()
+                for i, f in enumerate(batch.schema) if f.name != "rerun.controls.RowId"}
+        into = (static if chunk.is_static else temporal).setdefault(chunk.entity_path, {})
+        for name, values in cols.items():
+            into.setdefault(name, []).extend(values)
+    for cols in temporal.values():
+        order = np.argsort(cols["sim_time"], kind="stable")
+        for name in cols:
+            cols[name] = [cols[name][i] for i in order]
+    (blueprint,) = reader.blueprints()
+    views: dict[str, dict[str, list]] = {}
+    for chunk in reader.stream(store=blueprint):
+        if not chunk.entity_path.startswith("/view/"):
+            continue
+        batch = chunk.to_record_batch()
+        view = views.setdefault(chunk.entity_path.split("/")[2], {})
+        for i, f in enumerate(batch.schema):
+            if f.name.startswith(("ViewBlueprint:", "ViewContents:", "TimeAxis:")):
+                view[f.name.split(":")[1]] = batch.column(i).to_pylist()[-1]
+    return temporal, static, list(views.values())
+
+
+def test_the_rerun_blueprint_shows_integrators_count_q_weight_on_wheels_and_marks_the_trip(bangbang_trace, tmp_path):
+    """What the viewer gets, read back from the .rrd: the new plots hold the trace's columns bit for
+    bit, every time plot has a red cross at the trip frame on its first series, and the blueprint
+    lays them out (views by class, name, origin and contents)."""
+    from ast_toolkit.traces.view import TIME_PLOTS, save_rrd
+
+    tr = read_trace(bangbang_trace)
+    temporal, static, views = _rrd(save_rrd(tr, tmp_path / "bangbang.rrd"))
+    t_ns = [round(t * 1e9) for t in tr["t_s"]]
+    for entity, column in (("/lanes/integrator/com", "com_integrator_deg"), ("/lanes/integrator/mon", "mon_integrator_deg"),
+                           ("/monitor_count/count", "monitor_count"), ("/aircraft/pitch_rate/q", "q_dps"),
+                           ("/aircraft/pitch_rate/mon_q", "mon_q_dps"), ("/monitor/d", "d_deg")):
+        assert temporal[entity]["sim_time"] == t_ns, entity
+        assert np.array_equal(_bits(np.array(temporal[entity]["Scalars:scalars"]).ravel()), _bits(tr[column])), entity
+    assert temporal["/monitor_count/confirm"]["Scalars:scalars"] == [[5.0]] * tr.frames  # confirm_frames
+    assert static["/monitor_count/confirm"]["SeriesLines:names"] == [["trips at 5 frames"]]
+    # The trip: frame 5 (t = 0.05 s), the monitor_trip event's time; count 5 = confirm_frames.
+    (trip,) = [e for e in tr.events if e.kind == "monitor_trip"]
+    assert trip.time_s == tr["t_s"][5] and tr["tripped"][4] == 0.0 and tr["tripped"][5] == 1.0
+    first_series = {"/lanes/order": "/lanes/order/com", "/lanes/integrator": "/lanes/integrator/com",
+                    "/monitor": "/monitor/d", "/monitor_count": "/monitor_count/count",
+                    "/adversary/u": "/adversary/u/adversary", "/adversary/delay": "/adversary/delay/mon_delay",
+                    "/aircraft/height": "/aircraft/height/h_agl_ft", "/aircraft/vertical_speed": "/aircraft/vertical_speed/hdot_fps",
+                    "/aircraft/pitch": "/aircraft/pitch/theta", "/aircraft/pitch_rate": "/aircraft/pitch_rate/q"}
+    assert sorted(first_series) == sorted(origin for origin, _ in TIME_PLOTS)
+    for origin, series in first_series.items():
+        marker = temporal[f"{origin}/trip"]
+        assert marker["sim_time"] == [t_ns[5]], origin
+        assert marker["Scalars:scalars"] == [temporal[series]["Scalars:scalars"][5]], origin
+        assert static[f"{origin}/trip"]["SeriesPoints:markers"] == [[4]], origin  # MarkerShape.Cross
+        assert static[f"{origin}/trip"]["SeriesPoints:names"] == [["monitor trip"]], origin
+    assert temporal["/monitor_count/trip"]["Scalars:scalars"] == [[5.0]]
+    assert temporal["/aircraft/wow/main"]["StateChange:state"] == [["AIR"]]  # 1,000 ft up, 6 frames
+
+    by_origin = {v["space_origin"][0]: v for v in views}
+    for origin, name in TIME_PLOTS:
+        assert by_origin[origin]["class_identifier"] == ["TimeSeries"] and by_origin[origin]["display_name"] == [name]
+        assert by_origin[origin]["query"] == ["$origin/**"]  # the trip marker, <origin>/trip, included
+        (shown,) = by_origin[origin]["view_range"]  # the whole episode, and a margin: the trip is its last frame
+        assert shown["start"] == 0 and shown["end"] > t_ns[-1] == t_ns[5], origin  # ns
+    states = by_origin["/"]
+    assert states["class_identifier"] == ["StateTimeline"]
+    assert states["query"] == ["/lanes/mode/**", "/aircraft/wow/**"]
+    assert "lane integrators" in by_origin["/lanes/integrator"]["display_name"][0]
+
+
+def test_the_weight_on_wheels_timeline_follows_the_main_gear_and_no_trip_no_marker(nominal, scenario, tmp_path):
+    from ast_toolkit.traces.view import save_rrd
+
+    path = write_trace(tmp_path / "nominal.mcap", nominal, scenario, NOMINAL, seed=0)
+    temporal, _, _ = _rrd(save_rrd(read_trace(path), tmp_path / "nominal.rrd"))
+    wow = nominal["main_wow"]
+    changes = np.flatnonzero(np.r_[True, wow[1:] != wow[:-1]])
+    assert len(changes) >= 2 and wow[0] == 0.0  # in the air, then on the ground (bounces: more changes)
+    assert temporal["/aircraft/wow/main"]["sim_time"] == [round(nominal["t_s"][k] * 1e9) for k in changes]
+    assert temporal["/aircraft/wow/main"]["StateChange:state"] == [["GROUND" if wow[k] else "AIR"] for k in changes]
+    assert not nominal["tripped"].any() and not [e for e in temporal if e.endswith("/trip")]
 
 
 def test_view_of_a_run_folder_picks_the_failure_or_saves_all(integrator_trace, scenario, tmp_path):
