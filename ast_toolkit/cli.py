@@ -513,8 +513,10 @@ def view(
     save: Annotated[Path | None, typer.Option(help="write a Rerun .rrd here instead of opening the viewer (with --all: a folder, one .rrd per trace)")] = None,
     all_traces: Annotated[bool, typer.Option("--all", help="every trace of the run folder, not only the best one")] = False,
 ) -> None:
-    """Review traces in Rerun, with a blueprint: lane orders, d and threshold, u and delay, height,
-    vertical speed, pitch, lane modes, the 3D flight path with the aircraft's pose, and the events.
+    """Review traces in Rerun, with a blueprint: lane orders, d and threshold, both integrators, the
+    monitor's count, u and delay, pitch rate q, height, vertical speed, pitch, lane modes and main-gear
+    weight on wheels, a trip marker on every time plot, the 3D flight path with the aircraft's pose,
+    and the events.
 
     For a run folder the best trace is shown (failures first, then the largest max d), or every
     trace with --all, each as its own recording.
@@ -574,7 +576,7 @@ def bench_trace_cmd(
     console.print(f"episode: {attack}, {b.frames} frames, flown in {b.rollout_s:.3f} s", highlight=False)
     console.print(f"trace:   {b.size_bytes / 1e6:.2f} MB ({b.size_bytes / b.frames:.0f} bytes per frame)", highlight=False)
     console.print(f"write:   {b.write_s:.3f} s = {b.write_per_rollout:.1%} of the rollout", highlight=False)
-    console.print(f"read:    {b.read_s:.3f} s (checksums, channels against the data array)", highlight=False)
+    console.print(f"read:    {b.read_s:.3f} s (checksums, frames against the data digest)", highlight=False)
 
 @app.command()
 def report(
