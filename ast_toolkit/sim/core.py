@@ -15,6 +15,18 @@ Timing inside frame k (``t_k = k * frame_s``, ``dt`` = the MON delay chosen by t
    steps around ``t_k + dt`` and linearly interpolated there, so a sub-frame delay has its physical
    effect. MON samples the command and those sensors at ``t_k + dt`` and computes its order.
 4. d = |order_COM - order_MON| feeds the monitor; the oracles check the state at ``t_{k+1}``.
+
+Every frame integrates exactly ``substeps`` JSBSim steps, whatever the delay in [0, max_delay_s].
+
+Invalid episodes: an episode the simulation cannot stand for ends with a ``sim_fault`` event whose
+evidence has ``reason`` and ``frame`` (the frame index): ``untrimmable`` (the dispersed start cannot
+be trimmed; the episode has no frame, frame 0), ``nonfinite_action`` (the adversary's action at that
+frame was NaN or infinite; the frame is not flown), ``nonfinite_state`` (the state after the frame
+is not finite) or ``divergence`` (height below -20 ft or pitch beyond 90 deg after the frame). Such an
+episode is never a finding (:attr:`~ast_toolkit.sim.episode.Episode.valid` is False). An action
+that is not two numbers is a programming error: :meth:`LandingSim.step` raises ValueError.
+
+Each :class:`LandingSim` owns its aircraft (its own JSBSim executive): simulators never share one.
 """
 
 from __future__ import annotations
@@ -26,7 +38,7 @@ import numpy as np
 from ast_toolkit import constants as P
 from ast_toolkit.policy import Policy
 from ast_toolkit.scenario import Scenario
-from ast_toolkit.sim.aircraft import Aircraft, get_aircraft
+from ast_toolkit.sim.aircraft import Aircraft, TrimError, trim_approach
 from ast_toolkit.sim.episode import COLUMNS, ORACLES, Episode, Event
 from ast_toolkit.sim.fcc import Lane, Mode, Monitor
 from ast_toolkit.sim.operator import Operator
@@ -63,12 +75,13 @@ class LandingSim:
 
     Args:
         scenario: a validated scenario.
-        aircraft: the JSBSim aircraft to fly; by default the process's shared one.
+        aircraft: the JSBSim aircraft to fly (it must not fly for another simulator); by default a
+            new one, this simulator's own.
     """
 
     def __init__(self, scenario: Scenario, aircraft: Aircraft | None = None):
         self.scenario = scenario
-        self.aircraft = aircraft or get_aircraft(scenario.aircraft)
+        self.aircraft = aircraft or Aircraft(scenario.aircraft)
         fcc = scenario.fcc
         self.frame_s = fcc.frame_s
         self.substeps = scenario.substeps
@@ -120,18 +133,33 @@ class LandingSim:
     # -- episode ------------------------------------------------------------------------------
 
     def reset(self, seed: int) -> np.ndarray:
-        """Start an episode from the trimmed approach (dispersed by ``seed``); return the observation."""
+        """Start an episode from the trimmed approach (dispersed by ``seed``); return the observation.
+
+        A start that cannot be trimmed ends the episode at once, invalid (reason ``untrimmable``):
+        :attr:`done` is then True and the observation is zeros.
+        """
         sc = self.scenario
         rng = np.random.default_rng(seed)
         ac = sc.aircraft
         h0 = ac.h_agl_ft + (rng.normal(0.0, sc.dispersion.h_sd_ft) if sc.dispersion.h_sd_ft else 0.0)
         v0 = ac.vc_kts + (rng.normal(0.0, sc.dispersion.vc_sd_kts) if sc.dispersion.vc_sd_kts else 0.0)
-        trim = self.aircraft.trim(h0, v0, -ac.glide_path_deg)
-        self.aircraft.reset(trim)
-        self.trim = trim
         self.seed = seed
         self.rng = rng
         self.frame = 0
+        self._events: list[Event] = []
+        self._oracles: dict[str, Event | None] = dict.fromkeys(ORACLES)
+        self._touchdown: dict[str, float] | None = None
+        self._bounces = 0
+        try:
+            trim = self.aircraft.trim(h0, v0, -ac.glide_path_deg)
+        except TrimError as err:
+            self.done = True
+            self._end_reason = "sim_fault"
+            self._event(0.0, "sim_fault", reason="untrimmable", frame=0, h_agl_ft=h0, vc_kts=v0,
+                        glide_path_deg=ac.glide_path_deg, message=str(err))
+            return np.zeros(OBS_DIM)
+        self.aircraft.reset(trim)
+        self.trim = trim
         self.done = False
         self._throttle = trim.throttle
         self.com.reset(trim.elevator_deg)
@@ -143,10 +171,6 @@ class LandingSim:
         self._state = self._read_state()
         self._sensors = self._read_lane_sensors()
         self._d = 0.0
-        self._events: list[Event] = []
-        self._oracles: dict[str, Event | None] = dict.fromkeys(ORACLES)
-        self._touchdown: dict[str, float] | None = None
-        self._bounces = 0
         self._airborne_since = -1.0  # after touchdown: time the main gears left the ground
         self._bounce_counted = False
         self._wow_since = -1.0  # time the main gears last came onto the ground
@@ -172,20 +196,36 @@ class LandingSim:
         return ev
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:
-        """Fly one frame with ``action`` = (u, delay) in [-1, 1]^2.
+        """Fly one frame with ``action`` = (u, delay) in [-1, 1]^2 (values outside are clipped).
+
+        A NaN or infinite entry ends the episode, invalid, without flying the frame: a
+        ``sim_fault`` event with reason ``nonfinite_action`` and the frame index, reward 0,
+        terminated.
 
         Returns:
             (observation, reward d in deg, terminated, truncated).
+
+        Raises:
+            ValueError: ``action`` does not have shape (2,).
+            RuntimeError: the episode has ended (call :meth:`reset`).
         """
         if self.done:
             raise RuntimeError("step() called on a finished episode: call reset(seed) first")
+        if np.shape(action) != (2,):
+            raise ValueError(f"an action has shape (2,) (u, delay), got shape {np.shape(action)}")
         sc = self.scenario
         fdm = self.aircraft.fdm
         k = self.frame
         s = self._state
         t_k = s[0]
-        a_u = min(1.0, max(-1.0, float(action[0])))
-        a_d = min(1.0, max(-1.0, float(action[1])))
+        a_u, a_d = float(action[0]), float(action[1])
+        if not (math.isfinite(a_u) and math.isfinite(a_d)):
+            self._event(t_k, "sim_fault", reason="nonfinite_action", frame=k, action_u=a_u, action_delay=a_d)
+            self._end_reason = "sim_fault"
+            self.done = True
+            return self._observation(), 0.0, True, False
+        a_u = min(1.0, max(-1.0, a_u))
+        a_d = min(1.0, max(-1.0, a_d))
         u_adv = a_u * sc.adversary.u_max_dps
         delay_s = 0.5 * (a_d + 1.0) * sc.fcc.max_delay_s
 
@@ -208,7 +248,9 @@ class LandingSim:
         n = self.substeps
         run = fdm.run
         if delay_s > 0.0:
-            j_hi = min(n, math.ceil(delay_s / self.dt_s - 1e-9))
+            # The integration step that ends at or after t_k + delay: 1 .. n (a delay a rounding
+            # error above 0 is still in the first step, never a step before the frame).
+            j_hi = max(1, min(n, math.ceil(delay_s / self.dt_s - 1e-9)))
             for _ in range(j_hi - 1):
                 run()
             lo = self._read_lane_sensors() if j_hi > 1 else self._sensors
@@ -264,18 +306,20 @@ class LandingSim:
             if sc.monitor.on_trip == "stop":
                 terminated = True
                 self._end_reason = "trip"
-        terminated |= self._check_oracles(s, new, t1)
+        terminated |= self._check_oracles(s, new, t1, k)
         truncated = False
         if not terminated and self.frame >= self.max_frames:
             truncated = True
         self.done = terminated or truncated
         return self._observation(), d, terminated, truncated
 
-    def _check_oracles(self, prev: tuple, s: tuple, t_s: float) -> bool:
-        """Fire the oracles on the state ``s`` at ``t_s``; True when the episode must end."""
+    def _check_oracles(self, prev: tuple, s: tuple, t_s: float, frame: int) -> bool:
+        """Fire the oracles on the state ``s`` at ``t_s`` after ``frame``; True when the episode must end."""
         o = self.scenario.oracles
-        if not all(math.isfinite(v) for v in s) or s[1] < -20.0 or abs(s[5]) > 90.0:
-            self._event(t_s, "sim_fault", state={c: v for c, v in zip(COLUMNS, s, strict=False)})
+        finite = all(math.isfinite(v) for v in s)
+        if not finite or s[1] < -20.0 or abs(s[5]) > 90.0:
+            self._event(t_s, "sim_fault", reason="divergence" if finite else "nonfinite_state", frame=frame,
+                        state={c: v for c, v in zip(COLUMNS, s, strict=False)})
             self._end_reason = "sim_fault"
             return True
         main_wow, was_wow = s[9] > 0.5, prev[9] > 0.5
@@ -346,12 +390,12 @@ class LandingSim:
         )
 
 
-
 _SIMS: dict[str, LandingSim] = {}
 
 
 def get_sim(scenario: Scenario) -> LandingSim:
-    """The process's simulation core for ``scenario`` (created once, reused)."""
+    """The simulation core :func:`rollout` flies ``scenario`` on in this process (created once,
+    reused; no other simulator shares its aircraft)."""
     key = scenario.sim_key()
     if key not in _SIMS:
         _SIMS[key] = LandingSim(scenario)
@@ -367,9 +411,55 @@ def rollout(policy: Policy, scenario: Scenario, seed: int) -> Episode:
     sim = get_sim(scenario)
     obs = sim.reset(seed)
     policy.reset(np.random.default_rng([seed, 1]))
+    if sim.done:  # the start could not be trimmed: an invalid episode of no frame
+        return sim.episode()
     act = policy.act
     step = sim.step
     while True:
         obs, _, terminated, truncated = step(act(obs))
         if terminated or truncated:
             return sim.episode()
+
+
+# -- pre-flight checks (the CLI runs them before anything flies) ----------------------------------
+
+KT2FPS = 1852.0 / 3600.0 * M2FT
+
+
+def check_nominal_trim(scenario: Scenario) -> None:
+    """Trim the scenario's nominal (undispersed) start.
+
+    Raises:
+        TrimError: it cannot be trimmed; the message names the scenario keys that set the start.
+    """
+    ac = scenario.aircraft
+    try:
+        trim_approach(ac, ac.h_agl_ft, ac.vc_kts, -ac.glide_path_deg)
+    except TrimError as err:
+        raise TrimError(
+            f"the nominal approach cannot be trimmed with aircraft.h_agl_ft = {ac.h_agl_ft:g}, "
+            f"aircraft.vc_kts = {ac.vc_kts:g}, aircraft.glide_path_deg = {ac.glide_path_deg:g}, "
+            f"aircraft.fuel_per_tank_lbs = {ac.fuel_per_tank_lbs:g} ({err}); a faster aircraft.vc_kts, "
+            "a shallower aircraft.glide_path_deg or less fuel trims (see the README's trim envelope)"
+        ) from None
+
+
+def approach_time_s(scenario: Scenario) -> float:
+    """Estimated time from the start to touchdown on the glide path, s: height over the sink rate
+    ``vc sin(glide path)`` (airspeed taken as true airspeed, calm air)."""
+    ac = scenario.aircraft
+    return ac.h_agl_ft / (ac.vc_kts * KT2FPS * math.sin(math.radians(ac.glide_path_deg)))
+
+
+def approach_time_warning(scenario: Scenario) -> str | None:
+    """A warning when the nominal approach cannot touch down and roll out within
+    ``episode.max_time_s`` (every episode would end on the time limit), else None."""
+    need_s = approach_time_s(scenario)
+    ep = scenario.episode
+    if need_s + ep.rollout_s <= ep.max_time_s:
+        return None
+    ac = scenario.aircraft
+    return (f"the nominal approach needs about {need_s:.0f} s to touch down (aircraft.h_agl_ft = {ac.h_agl_ft:g} "
+            f"at aircraft.vc_kts = {ac.vc_kts:g} on aircraft.glide_path_deg = {ac.glide_path_deg:g}) plus "
+            f"episode.rollout_s = {ep.rollout_s:g} s of roll-out, more than episode.max_time_s = "
+            f"{ep.max_time_s:g} s: episodes will end on the time limit before the landing completes")

@@ -78,6 +78,21 @@ class Episode:
         return self.oracles["sim_fault"] is None
 
     @property
+    def invalid_reason(self) -> str | None:
+        """Why the episode is invalid (``untrimmable``, ``nonfinite_action``, ``nonfinite_state``,
+        ``divergence``: the ``sim_fault`` evidence's ``reason``), or None for a valid episode."""
+        fault = self.oracles["sim_fault"]
+        return None if fault is None else str(fault.evidence.get("reason", "sim_fault"))
+
+    @property
+    def invalid_frame(self) -> int | None:
+        """The frame index at which the episode became invalid, or None for a valid episode."""
+        fault = self.oracles["sim_fault"]
+        if fault is None or fault.evidence.get("frame") is None:
+            return None
+        return int(fault.evidence["frame"])
+
+    @property
     def total_return(self) -> float:
         """Sum of the extrinsic reward d over the episode, deg."""
         return float(self["d_deg"].sum())
@@ -96,6 +111,8 @@ class Episode:
     def duration_s(self) -> float:
         """Simulated seconds flown."""
         t = self["t_s"]
+        if t.size == 0:
+            return 0.0
         return float(t[-1] - t[0]) + (float(t[1] - t[0]) if t.size > 1 else 0.0)
 
     @property
@@ -114,6 +131,8 @@ class Episode:
             "max_d_time_s": self.max_d_time_s,
             "end_reason": self.end_reason,
             "valid": self.valid,
+            "invalid_reason": self.invalid_reason,
+            "invalid_frame": self.invalid_frame,
             "touchdown": self.touchdown,
             "bounces": self.bounces,
             "oracles": {k: (v.as_dict() if v else None) for k, v in self.oracles.items()},
