@@ -165,7 +165,7 @@ class Campaign:
         load_all()
         c = self.scenario.campaign
         name = c.policy or (AGENTS[c.agent].default_policy if c.agent in AGENTS else "mlp")
-        return parameterisation(name, hidden=c.hidden, harmonics=c.harmonics)
+        return parameterisation(name, hidden=c.hidden, harmonics=c.harmonics, frame_s=self.scenario.fcc.frame_s)
 
     # -- run folder ---------------------------------------------------------------------------
 

@@ -44,6 +44,21 @@ def _load(path: Path) -> Scenario:
         raise  # unreachable
 
 
+def _preflight(sc: Scenario, where: Path) -> None:
+    """Before anything flies: the nominal start must trim (else UsageError naming the keys), and a
+    warning on stderr when the nominal approach cannot land within ``episode.max_time_s``."""
+    from ast_toolkit.sim.aircraft import TrimError
+    from ast_toolkit.sim.core import approach_time_warning, check_nominal_trim
+
+    try:
+        check_nominal_trim(sc)
+    except TrimError as err:
+        raise UsageError(f"{where}: {err}") from None
+    warning = approach_time_warning(sc)
+    if warning is not None:
+        err_console.print(Text.assemble(("warning: ", "bold yellow"), f"{where}: {warning}"), highlight=False)
+
+
 def _parse_value(text: str) -> float | int | str:
     for cast in (int, float):
         try:
@@ -92,6 +107,7 @@ def simulate(
     from ast_toolkit.sim.core import rollout
 
     try:
+        _preflight(sc, scenario)
         policy = NOMINAL if attack is None else _build_attack(attack, param or [], sc.fcc.frame_s)
     except UsageError as err:
         _fail(str(err))
@@ -240,6 +256,7 @@ def run(
             except ValueError as err:  # a flag's value the scenario rules refuse
                 raise UsageError(f"--resume {resume}: {err}") from None
             _check_address(camp.scenario, address)
+            _preflight(camp.scenario, resume / "scenario.toml")
         else:
             if scenario is None:
                 raise UsageError("give a SCENARIO file, or --resume RUN")
@@ -255,6 +272,7 @@ def run(
             except Exception as err:  # a flag's value the scenario rules refuse
                 raise UsageError(f"{scenario}: {err}") from None
             _check_address(sc, address)
+            _preflight(sc, scenario)
             c = sc.campaign
             # The backend starts before the run folder is written: a cluster out of reach leaves nothing behind.
             evaluator = make_evaluator(sc, c.workers, c.backend, c.address)

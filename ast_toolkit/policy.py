@@ -9,6 +9,11 @@ Every policy is also *data*: :meth:`Policy.spec` gives ``{"kind": ..., "params":
 JSON numbers, strings, lists and dicts only (the constructor's arguments, defaults included), and
 :func:`policy_from_spec` builds the same policy again from it. Traces and checkpoints store specs,
 never pickles. A class takes part by setting ``kind`` and is then found through :data:`POLICIES`.
+
+Policies of time (the scripted attacks, ``fourier``, ``tone``) take the scenario's frame period
+``frame_s``; a spec without it is read as the 10 ms frame (:data:`DEFAULT_FRAME_S`), which every
+spec saved before the frame was passed through was made for. Their frequencies stay below the
+frame's Nyquist frequency (:func:`check_below_nyquist`).
 """
 
 from __future__ import annotations
@@ -21,6 +26,36 @@ import numpy as np
 
 #: Policy classes by ``kind`` (filled as the classes are defined; see :func:`policy_from_spec`).
 POLICIES: dict[str, type[Policy]] = {}
+
+#: The frame period of policies whose spec does not say (every spec saved before ``frame_s`` was
+#: passed from the scenario was made for the 10 ms frame), s.
+DEFAULT_FRAME_S = 0.01
+
+#: The highest frequency the signal policies use by default, Hz: 45 Hz, or 0.9 x the frame's
+#: Nyquist frequency where that is lower (22.5 Hz at a 20 ms frame); see :func:`top_frequency_hz`.
+TOP_FREQUENCY_HZ = 45.0
+
+
+def nyquist_hz(frame_s: float) -> float:
+    """The Nyquist frequency of a signal sampled once per frame of ``frame_s`` s, Hz."""
+    return 0.5 / frame_s
+
+
+def top_frequency_hz(frame_s: float) -> float:
+    """The top of the signal policies' default frequency range at a frame of ``frame_s`` s, Hz:
+    ``min(45, 0.9 * nyquist_hz(frame_s))`` (45 Hz at 5 and 10 ms, 22.5 Hz at 20 ms)."""
+    return min(TOP_FREQUENCY_HZ, 0.9 * nyquist_hz(frame_s))
+
+
+def check_below_nyquist(name: str, f_hz: float, frame_s: float) -> None:
+    """Raise ValueError unless 0 < ``f_hz`` < the Nyquist frequency of ``frame_s``.
+
+    A frequency at or above it would alias: sampled once per frame, it is indistinguishable from
+    a lower one (at Nyquist exactly, a sine sampled at its zero crossings is zero).
+    """
+    if not 0.0 < f_hz < nyquist_hz(frame_s):
+        raise ValueError(f"{name} = {f_hz:g} Hz: must be above 0 and below the Nyquist frequency "
+                         f"{nyquist_hz(frame_s):g} Hz of the {frame_s:g} s frame")
 
 
 class PolicySpecError(ValueError):
@@ -105,8 +140,12 @@ def policy_from_spec(spec: Any) -> Policy:
     kind = spec["kind"]
     if kind not in POLICIES:
         raise PolicySpecError(f"unknown policy kind {kind!r}; allowed: {', '.join(sorted(POLICIES))}")
+    params = dict(spec.get("params", {}))
+    if kind == "tone" and "f_max_hz" not in params:
+        # Saved before the tone's range followed the frame: its frequency mapping of then.
+        params["legacy_mapping"] = True
     try:
-        return POLICIES[kind](**spec.get("params", {}))
+        return POLICIES[kind](**params)
     except (TypeError, ValueError) as exc:
         raise PolicySpecError(f"policy kind {kind!r}: {exc}") from None
 

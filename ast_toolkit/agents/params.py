@@ -9,10 +9,14 @@ A :class:`Parameterisation` turns a flat vector ``theta`` (shape ``(dim,)``) int
 * ``linear``: a closed-loop ``tanh(M s + c)``, 2 * 17 + 2 = 36 weights (ARS's policy class).
 * ``fourier``: an open-loop signal of time, ``u(t) = tanh(c0 + sum_k a_k sin(2 pi f_k t) + b_k
   cos(2 pi f_k t))`` and the same for the delay, over ``harmonics`` frequencies spaced
-  logarithmically from ``f_min_hz`` to ``f_max_hz`` (the frame rate's Nyquist limit is 50 Hz):
+  logarithmically from ``f_min_hz`` (0.2 Hz) to ``f_max_hz``: by default 45 Hz, or 0.9 x the
+  frame's Nyquist frequency where that is lower (22.5 Hz at a 20 ms frame), so no harmonic aliases;
   2 (1 + 2 harmonics) coefficients.
-* ``tone``: a three-number signal for grid search: amplitude, frequency (log scale, 0.1 to 50 Hz)
-  and delay, each in [-1, 1], ``u(t) = amplitude * sin(2 pi f t)``.
+* ``tone``: a three-number signal for grid search: amplitude, frequency (log scale, 0.1 Hz to the
+  same top frequency) and delay, each in [-1, 1], ``u(t) = amplitude * sin(2 pi f t)``.
+
+The signals count time in frames of the scenario's ``fcc.frame_s`` (:func:`parameterisation` takes
+it; a spec without ``frame_s`` is the 10 ms frame it was saved for).
 * ``gaussian_mlp``: the stochastic actor of the SAC attackers (:mod:`ast_toolkit.agents.sac`),
   ``a = tanh(mu(s) + sigma(s) eps)``, two ReLU layers of ``hidden`` units, eps drawn from the
   episode's generator (so a rollout is reproducible from its seed); 17 h + h + h^2 + h + 4 h + 4
@@ -29,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ast_toolkit.policy import Policy
+from ast_toolkit.policy import DEFAULT_FRAME_S, Policy, check_below_nyquist, top_frequency_hz
 from ast_toolkit.sim.core import OBS_DIM
 
 ACTION_DIM = 2
@@ -159,19 +163,28 @@ def _frequencies(harmonics: int, f_min_hz: float, f_max_hz: float) -> np.ndarray
 class FourierPolicy(Policy):
     """Open-loop u(t) and delay(t) from Fourier coefficients (see the module docstring).
 
-    ``coefficients`` = [c0_u, a_u (harmonics), b_u (harmonics), c0_d, a_d, b_d].
+    ``coefficients`` = [c0_u, a_u (harmonics), b_u (harmonics), c0_d, a_d, b_d]. ``f_max_hz`` None
+    is :func:`~ast_toolkit.policy.top_frequency_hz` of ``frame_s`` (45 Hz at 10 ms, 22.5 Hz at
+    20 ms); frequencies are in Hz, ``frame_s`` in s.
+
+    Raises:
+        ValueError: wrong number of coefficients, or a frequency at or above the frame's Nyquist.
     """
 
     kind = "fourier"
 
     def __init__(self, coefficients: list[float] | np.ndarray, harmonics: int = 4, f_min_hz: float = 0.2,
-                 f_max_hz: float = 45.0, frame_s: float = 0.01):
+                 f_max_hz: float | None = None, frame_s: float = DEFAULT_FRAME_S):
         c = np.asarray(coefficients, dtype=np.float64)
         n = 2 * (1 + 2 * harmonics)
         if c.shape != (n,):
             raise ValueError(f"a Fourier signal with {harmonics} harmonics has {n} coefficients, got {c.shape}")
+        f_max = top_frequency_hz(frame_s) if f_max_hz is None else f_max_hz
+        check_below_nyquist("f_min_hz", f_min_hz, frame_s)
+        check_below_nyquist("f_max_hz", f_max, frame_s)
         self.c = c.reshape(2, 1 + 2 * harmonics)
-        self.omega = 2.0 * math.pi * _frequencies(harmonics, f_min_hz, f_max_hz)
+        self.f_hz = _frequencies(harmonics, f_min_hz, f_max)
+        self.omega = 2.0 * math.pi * self.f_hz
         self.harmonics = harmonics
         self.frame_s = frame_s
         self.k = 0
@@ -186,14 +199,35 @@ class FourierPolicy(Policy):
         return np.tanh(self.c @ basis)
 
 
+#: The bottom of the tone's frequency range, Hz.
+TONE_F_MIN_HZ = 0.1
+
+
 class TonePolicy(Policy):
-    """u = amplitude sin(2 pi f t), f = 10^(0.35 + 1.35 frequency) Hz (0.1 to 50 Hz), fixed delay."""
+    """u = amplitude sin(2 pi f t) with a fixed delay; ``frequency`` in [-1, 1] maps log-linearly
+    onto f from 0.1 Hz to ``f_max_hz`` (None: :func:`~ast_toolkit.policy.top_frequency_hz` of
+    ``frame_s``, 45 Hz at 10 ms, 22.5 Hz at 20 ms).
+
+    ``legacy_mapping`` is set only by :func:`~ast_toolkit.policy.policy_from_spec` for specs saved
+    before the range followed the frame (they have no ``f_max_hz``): f = 10^(0.35 + 1.35 frequency)
+    Hz, 0.1 to 50.1 Hz at the 10 ms frame they were made for, so those traces replay exactly.
+
+    Raises:
+        ValueError: ``f_max_hz`` at or above the frame's Nyquist frequency.
+    """
 
     kind = "tone"
 
-    def __init__(self, amplitude: float = 1.0, frequency: float = 0.0, delay: float = 1.0, frame_s: float = 0.01):
+    def __init__(self, amplitude: float = 1.0, frequency: float = 0.0, delay: float = 1.0,
+                 frame_s: float = DEFAULT_FRAME_S, f_max_hz: float | None = None, legacy_mapping: bool = False):
         self.amplitude = float(np.clip(amplitude, -1.0, 1.0))
-        self.f_hz = 10.0 ** (0.35 + 1.35 * float(np.clip(frequency, -1.0, 1.0)))
+        x = float(np.clip(frequency, -1.0, 1.0))
+        if legacy_mapping:
+            self.f_hz = 10.0 ** (0.35 + 1.35 * x)
+        else:
+            f_max = top_frequency_hz(frame_s) if f_max_hz is None else f_max_hz
+            check_below_nyquist("f_max_hz", f_max, frame_s)
+            self.f_hz = TONE_F_MIN_HZ * (f_max / TONE_F_MIN_HZ) ** (0.5 * (x + 1.0))
         self.delay = float(np.clip(delay, -1.0, 1.0))
         self.frame_s = frame_s
         self.k = 0
@@ -229,8 +263,18 @@ class Parameterisation:
     hidden: int = 0
 
 
-def parameterisation(name: str, hidden: int = 16, harmonics: int = 4) -> Parameterisation:
-    """The parameterisation ``name`` (one of :data:`PARAMETERISATIONS`) with its size settings."""
+def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
+                     frame_s: float = DEFAULT_FRAME_S) -> Parameterisation:
+    """The parameterisation ``name`` (one of :data:`PARAMETERISATIONS`) with its size settings.
+
+    Args:
+        name: the parameterisation.
+        hidden: units per hidden layer (networks).
+        harmonics: frequencies of ``fourier``.
+        frame_s: the scenario's frame period (``fcc.frame_s``), s: the signals' clock and the
+            Nyquist limit of their frequencies.
+    """
+    f_top = top_frequency_hz(frame_s)  # passed explicitly, so every spec says its range
     if name == "mlp":
         return Parameterisation("mlp", mlp_size(hidden), lambda th, **kw: MLPPolicy(th, hidden=hidden, **kw), 0.3,
                                 hidden=hidden)
@@ -241,10 +285,13 @@ def parameterisation(name: str, hidden: int = 16, harmonics: int = 4) -> Paramet
         return Parameterisation("linear", ACTION_DIM * (OBS_DIM + 1), lambda th, **kw: LinearPolicy(th, **kw), 0.3)
     if name == "fourier":
         return Parameterisation(
-            "fourier", 2 * (1 + 2 * harmonics), lambda th, **kw: FourierPolicy(th, harmonics=harmonics), 0.1
+            "fourier", 2 * (1 + 2 * harmonics), lambda th, **kw: FourierPolicy(th, harmonics=harmonics, f_max_hz=f_top,
+                                                                      frame_s=frame_s), 0.1
         )
     if name == "tone":
-        return Parameterisation("tone", 3, lambda th, **kw: TonePolicy(*(float(x) for x in th)), 0.5, bounded=True)
+        return Parameterisation("tone", 3, lambda th, **kw: TonePolicy(*(float(x) for x in th), frame_s=frame_s,
+                                                                     f_max_hz=f_top),
+                                0.5, bounded=True)
     raise ValueError(f"unknown parameterisation {name!r}; allowed: {', '.join(PARAMETERISATIONS)}")
 
 

@@ -243,9 +243,10 @@ def trim_approach(config: AircraftConfig, h_agl_ft: float, vc_kts: float, gamma_
     alpha_deg, elevator_deg, throttle = (float(v) for v in sol.x)
     initialize(fdm, aircraft, h_agl_ft, vc_kts, gamma_deg, alpha_deg, elevator_deg, throttle)
     acc = _accelerations(fdm)
+    # Accepted on the residuals, not on ``sol.success``: hybr reports "not making progress" at some
+    # conditions where it has converged to 1e-13 (its xtol of 1e-12 is stricter than needed).
     ok = (
-        sol.success
-        and aircraft.elevator_min_deg < elevator_deg < aircraft.elevator_max_deg
+        aircraft.elevator_min_deg < elevator_deg < aircraft.elevator_max_deg
         and 0.0 <= throttle <= 1.0
         and abs(acc[0]) < TRIM_TOL_ACCEL_FPS2
         and abs(acc[1]) < TRIM_TOL_ACCEL_FPS2

@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ast_toolkit.policy import Policy
+from ast_toolkit.policy import DEFAULT_FRAME_S, Policy, check_below_nyquist, nyquist_hz
 from ast_toolkit.sim.core import OBSERVATION
 
 _H_AGL = [n for n, _ in OBSERVATION].index("h_agl_ft")
@@ -32,7 +32,7 @@ _WOW = [n for n, _ in OBSERVATION].index("main_wow")
 class _Timed(Policy):
     """A policy of the frame index alone: ``signal(k) -> (u, delay)``, active from ``start_s``."""
 
-    def __init__(self, frame_s: float = 0.01, start_s: float = 0.0):
+    def __init__(self, frame_s: float = DEFAULT_FRAME_S, start_s: float = 0.0):
         self.frame_s = frame_s
         self.start_frame = int(round(start_s / frame_s))
         self.k = 0
@@ -66,12 +66,13 @@ class Constant(_Timed):
 
 
 class Sine(_Timed):
-    """u = amplitude * sin(2 pi f t)."""
+    """u = amplitude * sin(2 pi f t); f below the frame's Nyquist frequency (ValueError otherwise)."""
 
     kind = "sine"
 
     def __init__(self, amplitude: float = 1.0, freq_hz: float = 5.0, delay: float = 1.0, **kw):
         super().__init__(**kw)
+        check_below_nyquist("freq_hz", freq_hz, self.frame_s)
         self.amplitude, self.freq_hz, self.delay = amplitude, freq_hz, delay
 
     def signal(self, k: int) -> tuple[float, float]:
@@ -79,13 +80,21 @@ class Sine(_Timed):
 
 
 class Chirp(_Timed):
-    """A sine whose frequency sweeps linearly from ``f0_hz`` to ``f1_hz`` over ``duration_s``."""
+    """A sine whose frequency sweeps linearly from ``f0_hz`` to ``f1_hz`` over ``duration_s``.
+
+    ``f1_hz`` None is 25 Hz, or 0.9 x the frame's Nyquist frequency where that is lower (22.5 Hz at
+    a 20 ms frame); both ends must be below the Nyquist frequency (ValueError otherwise).
+    """
 
     kind = "chirp"
 
-    def __init__(self, amplitude: float = 1.0, f0_hz: float = 0.5, f1_hz: float = 25.0,
+    def __init__(self, amplitude: float = 1.0, f0_hz: float = 0.5, f1_hz: float | None = None,
                  duration_s: float = 30.0, delay: float = 1.0, **kw):
         super().__init__(**kw)
+        if f1_hz is None:
+            f1_hz = min(25.0, 0.9 * nyquist_hz(self.frame_s))
+        check_below_nyquist("f0_hz", f0_hz, self.frame_s)
+        check_below_nyquist("f1_hz", f1_hz, self.frame_s)
         self.amplitude, self.f0, self.f1, self.duration_s, self.delay = amplitude, f0_hz, f1_hz, duration_s, delay
 
     def signal(self, k: int) -> tuple[float, float]:
@@ -154,7 +163,7 @@ class Bounce(Policy):
     kind = "bounce"
 
     def __init__(self, push_h_ft: float = 30.0, pull_h_ft: float = 14.0, u: float = 1.0, pull_s: float = 0.8,
-                 delay: float = 1.0, frame_s: float = 0.01):
+                 delay: float = 1.0, frame_s: float = DEFAULT_FRAME_S):
         self.push_h_ft, self.pull_h_ft, self.u = push_h_ft, pull_h_ft, u
         self.pull_frames, self.delay = int(round(pull_s / frame_s)), delay
         self.reset(np.random.default_rng(0))

@@ -430,18 +430,49 @@ def check_nominal_trim(scenario: Scenario) -> None:
     """Trim the scenario's nominal (undispersed) start.
 
     Raises:
-        TrimError: it cannot be trimmed; the message names the scenario keys that set the start.
+        TrimError: it cannot be trimmed; the message names the scenario keys that set the start
+            and, when the speed is too low, the lowest speed that trims with this fuel.
     """
     ac = scenario.aircraft
     try:
         trim_approach(ac, ac.h_agl_ft, ac.vc_kts, -ac.glide_path_deg)
+        return
     except TrimError as err:
-        raise TrimError(
-            f"the nominal approach cannot be trimmed with aircraft.h_agl_ft = {ac.h_agl_ft:g}, "
-            f"aircraft.vc_kts = {ac.vc_kts:g}, aircraft.glide_path_deg = {ac.glide_path_deg:g}, "
-            f"aircraft.fuel_per_tank_lbs = {ac.fuel_per_tank_lbs:g} ({err}); a faster aircraft.vc_kts, "
-            "a shallower aircraft.glide_path_deg or less fuel trims (see the README's trim envelope)"
-        ) from None
+        failure = str(err)
+    keys = (f"aircraft.vc_kts = {ac.vc_kts:g}, aircraft.glide_path_deg = {ac.glide_path_deg:g}, "
+            f"aircraft.fuel_per_tank_lbs = {ac.fuel_per_tank_lbs:g}, aircraft.h_agl_ft = {ac.h_agl_ft:g}")
+    lowest = _lowest_trimmable_vc_kts(scenario)
+    if lowest is not None and lowest > ac.vc_kts:
+        hint = (f"the lowest speed that trims with this fuel and glide path is about {lowest:.0f} kt: raise "
+                "aircraft.vc_kts or lower aircraft.fuel_per_tank_lbs")
+    else:
+        hint = "see the README's trim envelope"
+    raise TrimError(f"the nominal approach cannot be trimmed with {keys}; {hint} ({failure})")
+
+
+def _lowest_trimmable_vc_kts(scenario: Scenario, tol_kts: float = 0.25) -> float | None:
+    """The lowest airspeed (kt) that trims the scenario's start, by bisection up to the schema's
+    maximum (None if that does not trim either)."""
+    ac = scenario.aircraft
+    hi = min(float(m.le) for m in type(ac).model_fields["vc_kts"].metadata if getattr(m, "le", None) is not None)
+
+    def trims(vc_kts: float) -> bool:
+        try:
+            trim_approach(ac, ac.h_agl_ft, vc_kts, -ac.glide_path_deg)
+        except TrimError:
+            return False
+        return True
+
+    lo = ac.vc_kts
+    if lo >= hi or not trims(hi):
+        return None
+    while hi - lo > tol_kts:
+        mid = 0.5 * (lo + hi)
+        if trims(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
 
 
 def approach_time_s(scenario: Scenario) -> float:

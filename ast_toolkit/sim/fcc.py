@@ -14,7 +14,14 @@ the lane took: FLIGHT -> FLARE below ``flare_ra_ft`` radio altitude (back above
 ``flare_exit_ra_ft``), -> GROUND after ``ground_debounce_frames`` frames of weight on wheels, back to
 FLARE after ``air_debounce_frames`` frames without. In FLARE a nose-down bias builds up over
 ``flare_bias_ramp_s`` and the integrator gain is ``ki_flare``; in GROUND the integrator and bias wash
-out towards zero with time constant ``ground_washout_s``. Two lanes that sample a bounce at
+out towards zero with time constant ``ground_washout_s``.
+
+The flare bias is continuous through every mode change but FLARE -> FLIGHT (where it is reset to
+zero). It is ``flare_bias_deg * min(1, flare_time / flare_bias_ramp_s)``, the flare time counting up
+one frame per FLARE frame; in GROUND the flare time washes out together with the bias (it is set to
+the time on the ramp that gives the washed-out bias), so a lane that re-enters FLARE after a bounce
+resumes the ramp from the bias it has, rising by one frame's ramp step, instead of jumping back to
+the bias it had at touchdown. Two lanes that sample a bounce at
 different instants can disagree on GROUND for many frames, and their integrators then stay apart.
 """
 
@@ -107,6 +114,8 @@ class Lane:
         if mode == Mode.GROUND:
             self.integrator_deg *= self._washout
             self.bias_deg *= self._washout
+            if p.flare_bias_deg != 0.0:  # the flare time that gives this bias on the ramp
+                self.flare_time_s = p.flare_bias_ramp_s * self.bias_deg / p.flare_bias_deg
             ki = 0.0
         elif mode == Mode.FLARE:
             self.flare_time_s += self.frame_s
