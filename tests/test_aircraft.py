@@ -3,10 +3,20 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from ast_toolkit import constants as P
 from ast_toolkit.policy import NOMINAL
-from ast_toolkit.sim.aircraft import TRIM_TOL_ACCEL_FPS2, TRIM_TOL_QDOT_RAD_S2, Aircraft
+from ast_toolkit.sim import aircraft as aircraft_module
+from ast_toolkit.sim.aircraft import (
+    TRIM_CACHE_SIZE,
+    TRIM_TOL_ACCEL_FPS2,
+    TRIM_TOL_QDOT_RAD_S2,
+    Aircraft,
+    TrimError,
+    initialize,
+    trim_approach,
+)
 from ast_toolkit.sim.attacks import Noise
 from ast_toolkit.sim.core import rollout
 
@@ -45,7 +55,8 @@ def test_a_reused_executive_drifts_so_reset_recreates_it(scenario):
 
     ac.reset(trim)
     first = fly()
-    ac._initialize(trim.h_agl_ft, trim.vc_kts, trim.gamma_deg, trim.alpha_deg, trim.elevator_deg, trim.throttle)
+    initialize(ac.fdm, ac, trim.h_agl_ft, trim.vc_kts, trim.gamma_deg, trim.alpha_deg, trim.elevator_deg,
+               trim.throttle)
     reused = fly()
     ac.reset(trim)
     recreated = fly()
@@ -88,3 +99,53 @@ def test_halving_the_integration_step_changes_touchdown_by_less_than_5_percent(s
         a, b = nominal.touchdown[key], fine.touchdown[key]
         assert abs(a - b) <= 0.05 * abs(b), (key, a, b)
     assert nominal.bounces == fine.bounces == 0
+
+
+# The default trim, as committed before trims were solved on their own executive (issue 14 item 1):
+# solving on a fresh executive gives these bits.
+DEFAULT_TRIM = (3.878819941539658, -13.51706863135041, 0.44819579280711125)
+
+
+def test_a_trim_does_not_depend_on_what_the_aircraft_flew_before(scenario):
+    # The solve used to run on the aircraft's own executive, left as the last episode ended it.
+    ac = Aircraft(scenario.aircraft)
+    condition = (scenario.aircraft.h_agl_ft, scenario.aircraft.vc_kts, -scenario.aircraft.glide_path_deg)
+    aircraft_module._TRIMS.clear()
+    first = ac.trim(*condition)
+    assert (first.alpha_deg, first.elevator_deg, first.throttle) == DEFAULT_TRIM
+    ac.reset(first)
+    for _ in range(3000):
+        ac.fdm.run()
+    ac.fdm[P.FCS_ELEVATOR_CMD_NORM] = 0.7
+    for _ in range(500):
+        ac.fdm.run()
+    aircraft_module._TRIMS.clear()
+    again = ac.trim(*condition)
+    assert again == first
+    # Dispersed conditions too: the same bits after the aircraft has flown.
+    a = trim_approach(scenario.aircraft, 1033.7, 151.2, -3.0)
+    aircraft_module._TRIMS.clear()
+    assert Aircraft(scenario.aircraft).trim(1033.7, 151.2, -3.0) == a
+
+
+def test_the_trim_cache_is_bounded(scenario):
+    aircraft_module._TRIMS.clear()
+    for i in range(TRIM_CACHE_SIZE + 3):
+        aircraft_module._TRIMS[(scenario.aircraft, 1000.0 + i, 155.0, -3.0)] = None  # fill cheaply
+    trim_approach(scenario.aircraft, 999.0, 155.0, -3.0)  # one real solve pushes out the oldest
+    assert aircraft_module.trim_cache_size() == TRIM_CACHE_SIZE
+    assert (scenario.aircraft, 999.0, 155.0, -3.0) in aircraft_module._TRIMS
+    aircraft_module._TRIMS.clear()
+
+
+def test_too_slow_an_approach_does_not_trim_and_the_envelope_edge_does(scenario):
+    # The trimmable envelope of the README: at the default fuel (2000 lb per tank) the lowest
+    # speed that trims is about 133 kt on any glide path of the schema's range.
+    for glide_path_deg in (2.0, 4.5):
+        with pytest.raises(TrimError, match="130 kt"):
+            trim_approach(scenario.aircraft, 1000.0, 130.0, -glide_path_deg)
+        assert trim_approach(scenario.aircraft, 1000.0, 134.0, -glide_path_deg).elevator_deg < 0.0
+    heavy = scenario.aircraft.model_copy(update={"fuel_per_tank_lbs": 10000.0})
+    with pytest.raises(TrimError, match="10000 lb"):
+        trim_approach(heavy, 1000.0, 140.0, -3.0)
+    trim_approach(heavy, 1000.0, 147.0, -3.0)

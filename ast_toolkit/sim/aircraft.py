@@ -270,6 +270,6 @@ def trim_approach(config: AircraftConfig, h_agl_ft: float, vc_kts: float, gamma_
         residual=(float(acc[0]), float(acc[1]), float(acc[2])),
     )
     _TRIMS[key] = result
-    if len(_TRIMS) > TRIM_CACHE_SIZE:
+    while len(_TRIMS) > TRIM_CACHE_SIZE:
         _TRIMS.popitem(last=False)
     return result
