@@ -149,3 +149,50 @@ def test_too_slow_an_approach_does_not_trim_and_the_envelope_edge_does(scenario)
     with pytest.raises(TrimError, match="10000 lb"):
         trim_approach(heavy, 1000.0, 140.0, -3.0)
     trim_approach(heavy, 1000.0, 147.0, -3.0)
+
+
+# -- scenarios that cannot trim (issue 14 item 12) -----------------------------------------------
+
+def test_a_dispersed_start_that_cannot_trim_is_an_invalid_episode_not_an_exception(scenario):
+    # 134 kt trims; seed 8 draws 125.3 kt, below the envelope: that episode is invalid, no frame.
+    sc = scenario.with_updates({"aircraft.vc_kts": 134.0, "dispersion.vc_sd_kts": 5.0, "episode.max_time_s": 2.0})
+    ep = rollout(NOMINAL, sc, 8)
+    assert not ep.valid and ep.end_reason == "sim_fault" and ep.frames == 0 and ep.duration_s == 0.0
+    assert ep.invalid_reason == "untrimmable" and ep.invalid_frame == 0
+    assert ep.oracles["sim_fault"].evidence["vc_kts"] < 126.0 and ep.failures == []
+    assert "cannot trim A320" in ep.oracles["sim_fault"].evidence["message"]
+    assert rollout(NOMINAL, sc, 6).valid  # 139.3 kt
+
+
+def _cli(tmp_path, command: str, toml: str, *args: str):
+    from typer.testing import CliRunner
+
+    from ast_toolkit.cli import app
+
+    path = tmp_path / "s.toml"
+    path.write_text(toml)
+    return CliRunner().invoke(app, [command, str(path), *args])
+
+
+def test_simulate_and_run_refuse_a_nominal_start_that_cannot_trim_in_one_line(tmp_path):
+    toml = "[aircraft]\nvc_kts = 130.0\nglide_path_deg = 4.5\n"
+    for command, args in (("simulate", ()), ("run", ("--out", str(tmp_path / "run")))):
+        result = _cli(tmp_path, command, toml, *args)
+        assert result.exit_code == 2, result.output
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in result.output
+        for key in ("aircraft.vc_kts = 130", "aircraft.glide_path_deg = 4.5", "aircraft.fuel_per_tank_lbs = 2000",
+                    "about 133 kt"):
+            assert key in lines[0], lines[0]
+    assert not (tmp_path / "run").exists()  # nothing flew, nothing was written
+
+
+def test_simulate_warns_when_the_approach_cannot_land_within_the_time_limit(tmp_path):
+    toml = "[aircraft]\nh_agl_ft = 1500.0\nvc_kts = 140.0\nglide_path_deg = 3.5\n[episode]\nmax_time_s = 20.0\n"
+    result = _cli(tmp_path, "simulate", toml)
+    assert result.exit_code == 0, result.output
+    assert "warning:" in result.stderr and "about 104 s to touch down" in result.stderr
+    assert "episode.max_time_s = 20 s" in result.stderr
+    assert "time_limit" in result.stdout
+    ok = _cli(tmp_path, "simulate", "[episode]\nmax_time_s = 20.0\n[aircraft]\nh_agl_ft = 200.0\n")
+    assert ok.exit_code == 0 and "warning" not in ok.stderr  # 200 ft: about 15 s, plus 5 s of roll-out

@@ -83,3 +83,152 @@ def test_monitor_trips_after_n_consecutive_frames_and_latches(n):
     assert trips.count(True) == 1
     assert trips.index(True) == 2 * n - 1
     assert m.tripped and m.trip_frame == 2 * n - 1
+
+
+# -- every frame is `substeps` integration steps (issue 14 item 3) ---------------------------------
+
+def _sim_time_after_one_frame(scenario, delay_s: float) -> float:
+    from ast_toolkit.sim.core import LandingSim
+
+    sim = LandingSim(scenario)
+    sim.reset(0)
+    t0 = sim.aircraft.fdm["simulation/sim-time-sec"]
+    action_delay = 2.0 * delay_s / scenario.fcc.max_delay_s - 1.0
+    sim.step(np.array([0.0, action_delay]))
+    assert sim.episode()["delay_s"][0] == pytest.approx(delay_s, rel=1e-3, abs=1e-16)
+    return sim.aircraft.fdm["simulation/sim-time-sec"] - t0
+
+
+@pytest.mark.parametrize("delay_s", [1e-13, 0.0, 0.5e-3, 2.5e-3, 5e-3])
+def test_a_frame_integrates_substeps_steps_whatever_the_delay(scenario, delay_s):
+    # A delay a rounding error above 0 (a saturated tanh gives one) used to integrate 11 steps.
+    steps = _sim_time_after_one_frame(scenario, delay_s) * scenario.aircraft.integration_hz
+    assert round(steps, 6) == scenario.substeps == 10
+
+
+# -- the flare bias through GROUND -> FLARE (issue 14 item 5) --------------------------------------
+
+def test_the_flare_bias_is_continuous_when_a_bounce_brings_the_lane_back_to_flare():
+    lane = _lane(ground_debounce_frames=3, air_debounce_frames=2, flare_bias_deg=2.0, flare_bias_ramp_s=1.0)
+    lane.reset(-10.0)
+    ramp_step = 2.0 * 0.01 / 1.0
+    for _ in range(150):  # FLARE for 1.5 s: the bias reaches its full 2 deg
+        lane.step(0, 0, 10.0, 0.0)
+    assert lane.mode == Mode.FLARE and lane.bias_deg == 2.0
+    for _ in range(30):  # on the ground: GROUND after 3 frames, the bias washes out
+        lane.step(0, 0, 0.0, 0.2)
+    assert lane.mode == Mode.GROUND
+    washed = lane.bias_deg
+    assert 0.0 < washed < 0.5
+    lane.step(0, 0, 0.5, 0.0)
+    assert lane.mode == Mode.GROUND
+    lane.step(0, 0, 0.5, 0.0)  # back in FLARE after the air debounce
+    assert lane.mode == Mode.FLARE
+    before = washed * lane._washout  # the last GROUND frame washed it once more
+    # The ramp resumes from the washed-out bias (one ramp step up), not from the touchdown's 2 deg.
+    assert lane.bias_deg == pytest.approx(before + ramp_step, abs=1e-12)
+    for _ in range(10):
+        previous = lane.bias_deg
+        lane.step(0, 0, 0.5, 0.0)
+        assert lane.bias_deg - previous == pytest.approx(ramp_step, abs=1e-12)
+
+
+# -- signals of time follow the scenario's frame (issue 14 item 4) ---------------------------------
+
+def _spectrum_peak_hz(policy, frame_s: float, frames: int = 1000) -> float:
+    policy.reset(np.random.default_rng(0))
+    u = np.array([policy.act(np.zeros(17))[0] for _ in range(frames)])
+    spectrum = np.abs(np.fft.rfft(u - u.mean()))
+    return float(np.fft.rfftfreq(frames, frame_s)[np.argmax(spectrum)])
+
+
+def test_signal_policies_count_time_in_the_scenarios_frame(scenario):
+    from ast_toolkit.agents.params import parameterisation
+    from ast_toolkit.campaign import Campaign
+
+    frame_s = 0.02
+    slow = scenario.with_updates({"fcc.frame_s": frame_s, "fcc.max_delay_s": 0.005,
+                                  "campaign.policy": "fourier", "campaign.harmonics": 1})
+    space = Campaign(slow, "unused")._space()
+    theta = np.zeros(space.dim)
+    theta[1] = 0.5  # u = tanh(0.5 sin(2 pi f_min t)), 0.2 Hz: below Nyquist at any frame
+    fourier = space.make(theta)
+    assert fourier.frame_s == frame_s
+    # A tone at 5 Hz (one of the grid's frequencies): the peak is at 5 Hz at a 20 ms frame.
+    tone_space = parameterisation("tone", frame_s=frame_s)
+    top = tone_space.make(np.array([1.0, 1.0, 1.0]))
+    assert top.f_hz == pytest.approx(22.5) and top.f_hz < 0.5 / frame_s  # 0.9 x Nyquist
+    x = 2.0 * np.log(5.0 / 0.1) / np.log(22.5 / 0.1) - 1.0
+    tone = tone_space.make(np.array([1.0, x, 1.0]))
+    assert _spectrum_peak_hz(tone, frame_s) == pytest.approx(5.0, abs=0.05)
+    # The top harmonic of the Fourier signal is 0.9 x Nyquist, 22.5 Hz, not 45 Hz.
+    four = parameterisation("fourier", harmonics=4, frame_s=frame_s)
+    assert four.make(np.zeros(four.dim)).f_hz[-1] == pytest.approx(22.5)
+    theta = np.zeros(four.dim)
+    theta[4] = 0.3  # the sine of the top harmonic
+    assert _spectrum_peak_hz(four.make(theta), frame_s) == pytest.approx(22.5, abs=0.05)
+    # At the 10 ms frame the range is the one the committed results used: 0.2 to 45 Hz.
+    assert parameterisation("fourier").make(np.zeros(18)).f_hz.tolist() == np.geomspace(0.2, 45.0, 4).tolist()
+
+
+def test_a_frequency_at_or_above_nyquist_is_refused():
+    from ast_toolkit.agents.params import FourierPolicy, TonePolicy
+    from ast_toolkit.sim.attacks import Chirp, Sine
+
+    with pytest.raises(ValueError, match="Nyquist frequency 25 Hz of the 0.02 s frame"):
+        FourierPolicy(np.zeros(18), f_max_hz=45.0, frame_s=0.02)
+    with pytest.raises(ValueError, match="f_max_hz"):
+        TonePolicy(frame_s=0.02, f_max_hz=25.0)
+    with pytest.raises(ValueError, match="freq_hz"):
+        Sine(freq_hz=30.0, frame_s=0.02)
+    assert Chirp(frame_s=0.02).f1 == pytest.approx(22.5) and Chirp().f1 == 25.0
+
+
+def test_specs_saved_without_a_frame_are_the_10_ms_frame_and_old_tones_keep_their_mapping():
+    from ast_toolkit.policy import policy_from_spec
+
+    old_fourier = policy_from_spec({"kind": "fourier", "params": {"coefficients": [0.0] * 18}})
+    assert old_fourier.frame_s == 0.01 and old_fourier.f_hz[-1] == 45.0
+    old_tone = policy_from_spec({"kind": "tone", "params": {"amplitude": 1.0, "frequency": 1.0, "delay": 1.0,
+                                                            "frame_s": 0.01}})
+    assert old_tone.f_hz == 10.0 ** (0.35 + 1.35 * 1.0)  # the mapping it was saved with
+    new_tone = policy_from_spec(policy_from_spec({"kind": "tone", "params": {"frequency": 1.0}}).spec())
+    assert new_tone.f_hz == old_tone.f_hz  # its spec says legacy now: it round-trips
+    from ast_toolkit.agents.params import parameterisation
+
+    made = parameterisation("tone").make(np.array([1.0, 1.0, 1.0]))
+    assert made.f_hz == pytest.approx(45.0) and policy_from_spec(made.spec()).f_hz == made.f_hz
+
+
+# -- actions the simulator refuses (issue 14 item 9) -----------------------------------------------
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_a_non_finite_action_ends_the_episode_invalid_at_its_frame(scenario, bad):
+    from ast_toolkit.sim.core import LandingSim
+
+    sim = LandingSim(scenario)
+    sim.reset(0)
+    for _ in range(7):
+        sim.step(np.array([0.1, -1.0]))
+    obs, reward, terminated, truncated = sim.step(np.array([0.0, bad]))
+    assert terminated and not truncated and reward == 0.0 and np.all(np.isfinite(obs))
+    ep = sim.episode()
+    assert ep.frames == 7  # the frame was not flown
+    assert not ep.valid and ep.end_reason == "sim_fault"
+    assert ep.invalid_reason == "nonfinite_action" and ep.invalid_frame == 7
+    assert np.array_equal([ep.oracles["sim_fault"].evidence["action_delay"]], [bad], equal_nan=True)
+    assert ep.failures == []
+
+
+@pytest.mark.parametrize("shape", [(3,), (1,), (), (2, 1)])
+def test_an_action_that_is_not_two_numbers_is_a_value_error_naming_the_shape(scenario, shape):
+    from ast_toolkit.sim.core import LandingSim
+
+    sim = LandingSim(scenario)
+    sim.reset(0)
+    with pytest.raises(ValueError, match=r"shape \(2,\)"):
+        sim.step(np.zeros(shape))
+
+
+def test_a_valid_episode_has_no_invalid_reason(nominal):
+    assert nominal.valid and nominal.invalid_reason is None and nominal.invalid_frame is None
