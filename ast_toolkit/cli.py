@@ -128,6 +128,21 @@ def _parse_param(item: str, what: str) -> tuple[str, bool | int | float | str | 
     return key, number
 
 
+def _preflight(sc: Scenario, where: Path) -> None:
+    """Before anything flies: the nominal start must trim (else UsageError naming the keys), and a
+    warning on stderr when the nominal approach cannot land within ``episode.max_time_s``."""
+    from ast_toolkit.sim.aircraft import TrimError
+    from ast_toolkit.sim.core import approach_time_warning, check_nominal_trim
+
+    try:
+        check_nominal_trim(sc)
+    except TrimError as err:
+        raise UsageError(f"{where}: {err}") from None
+    warning = approach_time_warning(sc)
+    if warning is not None:
+        err_console.print(Text.assemble(("warning: ", "bold yellow"), f"{where}: {warning}"), highlight=False)
+
+
 def _build_attack(kind: str, params: list[str], frame_s: float):
     from ast_toolkit.sim.attacks import ATTACKS
 
@@ -169,6 +184,7 @@ def simulate(
     if attack is None and param:
         _fail("--param needs --attack")
     try:
+        _preflight(sc, scenario)
         policy = NOMINAL if attack is None else _build_attack(attack, param or [], sc.fcc.frame_s)
     except UsageError as err:
         _fail(str(err))
@@ -341,6 +357,7 @@ def run(
             except ValueError as err:
                 raise UsageError(f"--resume {resume}: {err}") from None
             _check_address(camp.scenario, address)
+            _preflight(camp.scenario, resume / "scenario.toml")
         else:
             sc = _load(scenario)
             updates = dict(where)
@@ -354,6 +371,7 @@ def run(
             except ScenarioError as err:  # a flag's value the scenario rules refuse
                 raise UsageError(_flag_errors(err, str(scenario or DEFAULT_SCENARIO_PATH))) from None
             _check_address(sc, address)
+            _preflight(sc, scenario)
             c = sc.campaign
             run_dir = out or Path("runs") / f"{sc.name}-{c.agent}-seed{c.seed}"
             _check_out(run_dir)

@@ -21,7 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ast_toolkit.policy import Policy
+from ast_toolkit.policy import DEFAULT_FRAME_S, Policy, check_below_nyquist, nyquist_hz
 from ast_toolkit.sim.core import OBSERVATION
 
 _H_AGL = [n for n, _ in OBSERVATION].index("h_agl_ft")
@@ -58,7 +58,7 @@ def _action(name: str, value: object) -> float:
 class _Timed(Policy):
     """A policy of the frame index alone: ``signal(k) -> (u, delay)``, active from ``start_s``."""
 
-    def __init__(self, frame_s: float = 0.01, start_s: float = 0.0):
+    def __init__(self, frame_s: float = DEFAULT_FRAME_S, start_s: float = 0.0):
         _finite("frame_s", frame_s, positive=True)
         _finite("start_s", start_s, lo=0.0)
         self.frame_s = frame_s
@@ -96,7 +96,7 @@ class Constant(_Timed):
 
 
 class Sine(_Timed):
-    """u = amplitude * sin(2 pi f t)."""
+    """u = amplitude * sin(2 pi f t); f below the frame's Nyquist frequency (ValueError otherwise)."""
 
     kind = "sine"
 
@@ -105,6 +105,7 @@ class Sine(_Timed):
         _action("amplitude", amplitude)
         _finite("freq_hz", freq_hz, lo=0.0)
         _action("delay", delay)
+        check_below_nyquist("freq_hz", freq_hz, self.frame_s)
         self.amplitude, self.freq_hz, self.delay = amplitude, freq_hz, delay
 
     def signal(self, k: int) -> tuple[float, float]:
@@ -112,18 +113,26 @@ class Sine(_Timed):
 
 
 class Chirp(_Timed):
-    """A sine whose frequency sweeps linearly from ``f0_hz`` to ``f1_hz`` over ``duration_s``."""
+    """A sine whose frequency sweeps linearly from ``f0_hz`` to ``f1_hz`` over ``duration_s``.
+
+    ``f1_hz`` None is 25 Hz, or 0.9 x the frame's Nyquist frequency where that is lower (22.5 Hz at
+    a 20 ms frame); both ends must be below the Nyquist frequency (ValueError otherwise).
+    """
 
     kind = "chirp"
 
-    def __init__(self, amplitude: float = 1.0, f0_hz: float = 0.5, f1_hz: float = 25.0,
+    def __init__(self, amplitude: float = 1.0, f0_hz: float = 0.5, f1_hz: float | None = None,
                  duration_s: float = 30.0, delay: float = 1.0, **kw):
         super().__init__(**kw)
+        if f1_hz is None:
+            f1_hz = min(25.0, 0.9 * nyquist_hz(self.frame_s))
         _action("amplitude", amplitude)
         _finite("f0_hz", f0_hz, lo=0.0)
         _finite("f1_hz", f1_hz, lo=0.0)
         _finite("duration_s", duration_s, positive=True)
         _action("delay", delay)
+        check_below_nyquist("f0_hz", f0_hz, self.frame_s)
+        check_below_nyquist("f1_hz", f1_hz, self.frame_s)
         self.amplitude, self.f0, self.f1, self.duration_s, self.delay = amplitude, f0_hz, f1_hz, duration_s, delay
 
     def signal(self, k: int) -> tuple[float, float]:
@@ -198,7 +207,7 @@ class Bounce(Policy):
     kind = "bounce"
 
     def __init__(self, push_h_ft: float = 30.0, pull_h_ft: float = 14.0, u: float = 1.0, pull_s: float = 0.8,
-                 delay: float = 1.0, frame_s: float = 0.01):
+                 delay: float = 1.0, frame_s: float = DEFAULT_FRAME_S):
         _finite("push_h_ft", push_h_ft)
         _finite("pull_h_ft", pull_h_ft)
         _action("u", u)
