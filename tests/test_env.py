@@ -10,7 +10,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from ast_toolkit import ENV_ID
 from ast_toolkit.env.landing import A320LandingEnv
-from ast_toolkit.scenario import scenario_from_dict
+from ast_toolkit.scenario import Scenario, scenario_from_dict
 from ast_toolkit.sim.attacks import BangBang, Noise
 from ast_toolkit.sim.core import rollout
 
@@ -147,3 +147,22 @@ def test_render_is_a_strip_chart_that_follows_d():
     assert len(np.unique(frames[12].reshape(-1, 3), axis=0)) > 10
     again = env.unwrapped.render()
     assert np.array_equal(again, frames[12])  # a render is a function of the episode so far
+
+
+def test_an_untrimmable_dispersed_start_ends_at_the_first_step_as_an_invalid_episode():
+    # 134 kt +- 5 kt: starts drawn below about 133 kt (the default fuel's trim limit) cannot trim.
+    sc = Scenario().with_updates({"aircraft.vc_kts": 134.0, "dispersion.vc_sd_kts": 5.0})
+    env = A320LandingEnv(scenario=sc)
+    for seed in range(40):
+        obs, _ = env.reset(seed=seed)
+        if env.sim.done:
+            break
+    else:
+        raise AssertionError("no seed in 0..39 drew an untrimmable start")
+    obs2, reward, terminated, truncated, info = env.step(np.zeros(2))
+    assert terminated and not truncated and reward == 0.0
+    np.testing.assert_array_equal(obs2, obs)
+    summary = info["ast_toolkit"]
+    assert summary["valid"] is False and summary["invalid_reason"] == "untrimmable"
+    assert summary["frames"] == 0
+    assert [e["kind"] for e in info["events"]] == ["sim_fault"]

@@ -6,8 +6,8 @@ only where Ray, an optional extra, is not installed (CI installs it).
 """
 
 import os
-import shutil
 import secrets
+import shutil
 import signal
 import socket
 import subprocess

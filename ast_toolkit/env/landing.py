@@ -94,7 +94,9 @@ class A320LandingEnv(gym.Env):
 
     Terminated on a monitor trip (when ``monitor.on_trip = "stop"``), on loss of control, on a
     simulation fault, or ``episode.rollout_s`` after main-gear touchdown. Truncated at
-    ``episode.max_time_s``.
+    ``episode.max_time_s``. A dispersed start that cannot be trimmed is an invalid episode with no
+    frame: the first ``step`` after that ``reset`` returns the reset observation, reward 0,
+    ``terminated`` and the summary (``valid`` false, ``invalid_reason`` "untrimmable").
 
     ## Arguments
 
@@ -137,6 +139,7 @@ class A320LandingEnv(gym.Env):
         super().reset(seed=seed)
         episode_seed = int(self.np_random.integers(0, 2**31 - 1))
         obs = self.sim.reset(episode_seed)
+        self._reset_obs = obs
         self._n_events = 0
         self._started = True
         return obs, {"episode_seed": episode_seed}
@@ -148,6 +151,12 @@ class A320LandingEnv(gym.Env):
         for i, name in enumerate(("u", "delay")):
             if not math.isfinite(a[i]):
                 raise ValueError(f"action[{i}] ({name}) must be finite, got {a[i]}")
+        if self.sim.done and self.sim.frame == 0:
+            # A dispersed start that cannot be trimmed ends the episode before its first frame:
+            # invalid (reason "untrimmable"), reported at the first step like any other end.
+            self._n_events = len(self.sim.events)
+            info = {"events": [e.as_dict() for e in self.sim.events], INFO_KEY: self._summary()}
+            return self._reset_obs, 0.0, True, False, info
         obs, reward, terminated, truncated = self.sim.step(a)
         events = self.sim.events[self._n_events:]
         self._n_events += len(events)
