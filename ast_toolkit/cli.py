@@ -153,36 +153,113 @@ def _campaign_params(items: list[str]) -> dict[str, object]:
     return out
 
 
-def _run_campaign(camp, label: str) -> dict:
-    """Run ``camp`` with a progress bar; Ctrl-C leaves the run folder resumable (exit code 130)."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the campaign is, so that it unwinds as from Ctrl-C (workers killed)."""
 
+
+def _eta(elapsed_s: float, fraction: float) -> str:
+    if fraction <= 0.0 or fraction >= 1.0:
+        return "-"
+    left = elapsed_s * (1.0 - fraction) / fraction
+    return f"{int(left // 3600)}:{int(left % 3600 // 60):02d}:{int(left % 60):02d}"
+
+
+def _run_campaign(camp, label: str) -> dict:
+    """Run ``camp`` with a progress bar that advances per episode (one plain line per generation when
+    stderr is not a terminal).
+
+    The first Ctrl-C stops at once, dropping the episodes in flight (exit code 130); a second one
+    during the clean-up kills the workers and exits; SIGTERM does what the first Ctrl-C does, says
+    so, and exits with 143. The run folder stays resumable in every case (the generation cut short
+    is flown again on --resume). A campaign stopped on invalid episodes exits with 3.
+    """
+    import multiprocessing
+    import os
+    import signal
+    import time
+
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from ast_toolkit.campaign import CampaignStopped
     from ast_toolkit.evaluate import EvaluatorError
 
     c = camp.scenario.campaign
-    total = c.episodes or None
-    columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-               TextColumn("{task.fields[status]}")]
-    with Progress(*columns, console=err_console, transient=False) as bar:
-        task = bar.add_task(label, total=total, completed=camp.episodes_used, status="")
+    # The bar counts the budget that applies: episodes, or simulated seconds (an environment-step
+    # budget is one in simulated seconds).
+    by_episodes = bool(c.episodes) or not c.sim_seconds
+    total = float(c.episodes) if by_episodes else c.sim_seconds
+    unit = "episodes" if by_episodes else "simulated s"
+    done = {"episodes": camp.episodes_used, "sim_s": camp.sim_seconds_used}
+    base = done["episodes"] if by_episodes else done["sim_s"]
+    t0 = time.monotonic()
+    terminal = err_console.is_terminal
 
-        def update(p):
-            bar.update(task, completed=p.episodes, status=(
-                f"gen {p.generation}  best fitness {p.best_fitness:.3f}  best d {p.best_max_d_deg:.2f} deg  "
-                f"trips {p.trips}  failures {p.failures}  sim {p.sim_seconds:,.0f} s"))
+    def used() -> float:
+        return float(done["episodes"] if by_episodes else done["sim_s"])
 
-        try:
-            return camp.run(update)
-        except EvaluatorError as err:  # a backend that could not start, or lost its cluster
-            bar.stop()
-            _fail(str(err))
-            raise  # unreachable
-        except KeyboardInterrupt:
-            bar.stop()
-            err_console.print(
-                f"interrupted after generation {camp.agent.generation}; the run folder is consistent. "
-                f"Continue with: ast-toolkit run --resume {camp.run_dir}")
-            raise typer.Exit(130) from None
+    def status_of(p) -> str:
+        return (f"gen {p.generation}  best fitness {p.best_fitness:.3f}  best d {p.best_max_d_deg:.2f} deg  "
+                f"trips {p.trips}  failures {p.failures}  sim {p.sim_seconds:,.0f} s")
+
+    columns = [TextColumn("[bold]{task.description}"), BarColumn(),
+               TextColumn("{task.completed:,.0f}/{task.total:,.0f} " + unit), TimeElapsedColumn(),
+               TextColumn("eta"), TimeRemainingColumn(), TextColumn("{task.fields[status]}")]
+    bar = Progress(*columns, console=err_console, transient=False, disable=not terminal)
+    task = bar.add_task(label, total=total, completed=used(), status="")
+
+    def on_episode(outcome) -> None:
+        done["episodes"] += 1
+        if outcome.episode is not None:
+            done["sim_s"] += outcome.episode.duration_s
+        bar.update(task, completed=min(used(), total))
+
+    def on_generation(p) -> None:
+        done["episodes"], done["sim_s"] = p.episodes, p.sim_seconds
+        bar.update(task, completed=min(used(), total), status=status_of(p))
+        if not terminal:
+            frac = (used() - base) / max(total - base, 1e-12)
+            err_console.print(f"{label}: {used():,.0f}/{total:,.0f} {unit}, eta {_eta(time.monotonic() - t0, frac)}, "
+                              f"{status_of(p)}", highlight=False)
+
+    def on_warning(message: str) -> None:
+        err_console.print(Text.assemble(("warning: ", "bold yellow"), message), highlight=False)
+
+    def kill_now(signum, frame) -> None:  # a second Ctrl-C (or SIGTERM) during the clean-up
+        for child in multiprocessing.active_children():
+            child.kill()
+        os._exit(143 if signum == signal.SIGTERM else 130)
+
+    def first_signal(signum, frame) -> None:
+        signal.signal(signal.SIGINT, kill_now)
+        signal.signal(signal.SIGTERM, kill_now)
+        raise _Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    for sig in previous:
+        signal.signal(sig, first_signal)
+    try:
+        with bar:
+            try:
+                return camp.run(on_generation, on_episode=on_episode, on_warning=on_warning)
+            except EvaluatorError as err:  # a backend that could not start, or lost its cluster
+                bar.stop()
+                _fail(str(err))
+                raise  # unreachable
+            except CampaignStopped as err:
+                bar.stop()
+                err_console.print(Text.assemble(("error: ", "bold red"), str(err)), highlight=False)
+                raise typer.Exit(3) from None
+            except KeyboardInterrupt as err:
+                bar.stop()
+                what = "terminated (SIGTERM)" if isinstance(err, _Terminated) else "interrupted"
+                err_console.print(
+                    f"{what} during generation {camp.agent.generation}: its episodes in flight were dropped and the "
+                    f"workers stopped; the run folder holds {camp.agent.generation} completed generations and is "
+                    f"consistent. Continue with: ast-toolkit run --resume {camp.run_dir}", highlight=False)
+                raise typer.Exit(143 if isinstance(err, _Terminated) else 130) from None
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
 
 
 def _print_run(info: dict, run_dir: Path) -> None:

@@ -7,22 +7,24 @@ behind the same interface (:class:`Evaluator`), and so is the Ray backend, acros
 on the number of workers or the order in which they finish.
 
 Faults never lose a task and never end a campaign: a rollout that raises is tried again once and
-then recorded as an invalid outcome with its error; a worker process that dies takes its pool
-down, the pool is rebuilt and every unfinished task is submitted again (each at most
-``max_attempts`` times, then recorded invalid).
+then recorded as an invalid outcome with its error; a worker process that dies is replaced and the
+one task it was flying is flown again (at most ``max_attempts`` times, then recorded invalid); the
+tasks of the other workers are not touched.
 """
 
 from __future__ import annotations
 
+import collections
 import ctypes
 import multiprocessing
 import os
 import signal
 import sys
 import traceback
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+from collections.abc import Callable
 from dataclasses import dataclass
+from multiprocessing import connection
+from multiprocessing.connection import Connection
 from typing import Any, Protocol
 
 import numpy as np
@@ -69,8 +71,9 @@ class Evaluator(Protocol):
 
     workers: int
 
-    def map(self, tasks: list[Task]) -> list[Outcome]:
-        """Outcomes of ``tasks``, in the same order."""
+    def map(self, tasks: list[Task], on_done: Callable[[Outcome], None] | None = None) -> list[Outcome]:
+        """Outcomes of ``tasks``, in the same order; ``on_done`` is called with each final outcome as
+        it comes in (in this process: the campaign's per-episode progress)."""
         ...
 
     def close(self) -> None: ...
@@ -124,7 +127,7 @@ class SerialEvaluator:
         self.scenario = scenario
         self.max_attempts = max_attempts
 
-    def map(self, tasks: list[Task]) -> list[Outcome]:
+    def map(self, tasks: list[Task], on_done: Callable[[Outcome], None] | None = None) -> list[Outcome]:
         out = []
         for task in tasks:
             for attempt in range(1, self.max_attempts + 1):
@@ -133,6 +136,8 @@ class SerialEvaluator:
                 if outcome.error is None:
                     break
             out.append(outcome)
+            if on_done is not None:
+                on_done(outcome)
         return out
 
     def close(self) -> None:
@@ -140,8 +145,6 @@ class SerialEvaluator:
 
 
 # -- worker processes ---------------------------------------------------------------------------
-
-_WORKER_SCENARIO: Scenario | None = None
 
 
 def _die_with_parent() -> None:
@@ -154,20 +157,36 @@ def _die_with_parent() -> None:
             pass
 
 
-def _init_worker(scenario_data: dict[str, Any]) -> None:
-    global _WORKER_SCENARIO
+def _worker_main(conn: Connection, scenario_data: dict[str, Any]) -> None:
+    """A worker process: one simulator, created now and reused; tasks in, outcomes out over ``conn``.
+
+    Messages to the parent: ``("started", position, pid)`` when a task begins, ``("done", position,
+    outcome)`` when it ends. ``None`` from the parent (or the parent gone) ends the worker.
+    """
     from ast_toolkit.sim.core import get_sim
 
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the campaign's to handle, not the workers'
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    scenario = scenario_from_dict(scenario_data, "<campaign scenario>")
+    get_sim(scenario)  # the worker's one simulator, created now and reused
+    pid = os.getpid()
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        position, task = msg
+        conn.send(("started", position, pid))
+        conn.send(("done", position, run_task(task, scenario)))
 
-    _WORKER_SCENARIO = scenario_from_dict(scenario_data, "<campaign scenario>")
-    get_sim(_WORKER_SCENARIO)  # the worker's one simulator, created now and reused
 
-
-def _worker_run(task: Task) -> Outcome:
-    assert _WORKER_SCENARIO is not None
-    return run_task(task, _WORKER_SCENARIO)
+@dataclass
+class _Worker:
+    process: Any  # multiprocessing's SpawnProcess
+    conn: Connection
 
 
 def default_workers() -> int:
@@ -178,8 +197,21 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _death(process: Any) -> str:
+    code = process.exitcode
+    how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+    return f"the worker process died ({how})"
+
+
 class ProcessEvaluator:
     """Rollouts in ``workers`` processes (spawned), each with its own simulator, created once.
+
+    Each worker is handed one task at a time and reports when it starts and when it ends it, so the
+    evaluator always knows which task a worker was flying: a worker that dies charges an attempt to
+    that task only (it is flown again, at most ``max_attempts`` times, then recorded invalid with the
+    error "the worker process died ..."), and is replaced by a fresh worker; the other workers' tasks
+    go on untouched. Workers die with the campaign process (Linux), and ignore Ctrl-C (the campaign
+    handles it: an interrupted :meth:`map` kills the workers at once, dropping the tasks in flight).
 
     Args:
         scenario: what the workers fly.
@@ -192,51 +224,115 @@ class ProcessEvaluator:
         self.workers = workers or default_workers()
         self.max_attempts = max_attempts
         self._ctx = multiprocessing.get_context("spawn")
-        self._pool: ProcessPoolExecutor | None = None
+        self._scenario_data = scenario.to_dict()
+        self._pool: list[_Worker] = []
         self.restarts = 0
 
-    def _get_pool(self) -> ProcessPoolExecutor:
-        if self._pool is None:
-            self._pool = ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=self._ctx, initializer=_init_worker,
-                initargs=(self.scenario.to_dict(),),
-            )
-        return self._pool
+    def _spawn(self) -> _Worker:
+        parent, child = self._ctx.Pipe(duplex=True)
+        process = self._ctx.Process(target=_worker_main, args=(child, self._scenario_data), daemon=True)
+        process.start()
+        child.close()
+        return _Worker(process, parent)
 
-    def map(self, tasks: list[Task]) -> list[Outcome]:
+    def worker_pids(self) -> list[int]:
+        """The process id of each worker (diagnostics)."""
+        return [w.process.pid for w in self._pool]
+
+    def map(self, tasks: list[Task], on_done: Callable[[Outcome], None] | None = None,
+            on_start: Callable[[Task, int], None] | None = None) -> list[Outcome]:
+        """Outcomes of ``tasks``, in the same order, flown by whichever worker is idle.
+
+        Args:
+            tasks: the rollouts.
+            on_done: called in this process with each task's final outcome, as it comes in.
+            on_start: called in this process with a task and the pid of the worker that has just
+                started flying it (diagnostics; the fault tests kill that worker).
+        """
+        while len(self._pool) < self.workers:
+            self._pool.append(self._spawn())
         results: dict[int, Outcome] = {}
-        attempts = dict.fromkeys(range(len(tasks)), 0)
-        pending = list(range(len(tasks)))
-        while pending:
-            pool = self._get_pool()
-            futures = {}
-            for i in pending:
-                attempts[i] += 1
-                futures[i] = pool.submit(_worker_run, tasks[i])
-            retry = []
-            broken = False
-            for i, fut in futures.items():
-                try:
-                    outcome = fut.result()
-                except BrokenProcessPool:
-                    broken = True
-                    outcome = Outcome(tasks[i].index, tasks[i].seed, None, error="the worker process died")
-                outcome.attempts = attempts[i]
-                if outcome.error is not None and attempts[i] < self.max_attempts:
-                    retry.append(i)
-                else:
-                    results[i] = outcome
-            if broken:
-                self._pool.shutdown(wait=False, cancel_futures=True)
-                self._pool = None
-                self.restarts += 1
-            pending = retry
+        attempts = [0] * len(tasks)
+        queue = collections.deque(range(len(tasks)))
+        idle = collections.deque(self._pool)
+        flying: dict[int, tuple[_Worker, int]] = {}  # id(worker) -> (worker, task position)
+
+        def finish(i: int, outcome: Outcome) -> None:
+            outcome.attempts = attempts[i]
+            if outcome.error is not None and attempts[i] < self.max_attempts:
+                queue.append(i)
+            else:
+                results[i] = outcome
+                if on_done is not None:
+                    on_done(outcome)
+
+        def replace(worker: _Worker) -> _Worker:
+            worker.process.join(timeout=5)
+            worker.conn.close()
+            fresh = self._spawn()
+            self._pool[self._pool.index(worker)] = fresh
+            self.restarts += 1
+            return fresh
+
+        try:
+            while queue or flying:
+                while queue and idle:
+                    worker, i = idle.popleft(), queue.popleft()
+                    attempts[i] += 1
+                    flying[id(worker)] = (worker, i)
+                    try:
+                        worker.conn.send((i, tasks[i]))
+                    except (BrokenPipeError, OSError):
+                        pass  # dead already: its sentinel says so below
+                waitables = {}
+                for worker, _ in flying.values():
+                    waitables[worker.conn] = worker
+                    waitables[worker.process.sentinel] = worker
+                ready = connection.wait(list(waitables))
+                for worker in {id(waitables[r]): waitables[r] for r in ready}.values():
+                    _, i = flying[id(worker)]
+                    try:
+                        while worker.conn.poll():
+                            kind, position, payload = worker.conn.recv()
+                            if kind == "started" and on_start is not None:
+                                on_start(tasks[position], payload)
+                            elif kind == "done":
+                                del flying[id(worker)]
+                                idle.append(worker)
+                                finish(position, payload)
+                                break
+                    except (EOFError, OSError):
+                        pass
+                    if id(worker) in flying and not worker.process.is_alive():
+                        del flying[id(worker)]
+                        error = _death(worker.process)
+                        idle.append(replace(worker))
+                        finish(i, Outcome(tasks[i].index, tasks[i].seed, None, error=error))
+        except BaseException:
+            self.kill()  # Ctrl-C, SIGTERM, a callback's error: the tasks in flight are dropped
+            raise
         return [results[i] for i in range(len(tasks))]
 
+    def kill(self) -> None:
+        """Kill every worker at once (SIGKILL); the next :meth:`map` starts fresh ones."""
+        for w in self._pool:
+            if w.process.is_alive():
+                w.process.kill()
+        for w in self._pool:
+            w.process.join(timeout=5)
+            w.conn.close()
+        self._pool = []
+
     def close(self) -> None:
-        if self._pool is not None:
-            self._pool.shutdown(wait=True, cancel_futures=True)
-            self._pool = None
+        """Stop the workers (each finishes nothing more; a worker that does not stop is killed)."""
+        for w in self._pool:
+            try:
+                w.conn.send(None)
+            except (BrokenPipeError, OSError):
+                pass
+        for w in self._pool:
+            w.process.join(timeout=5)
+        self.kill()
 
 
 #: The evaluation backends (``campaign.backend``).

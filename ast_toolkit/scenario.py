@@ -224,6 +224,11 @@ class CampaignConfig(_Section):
     max_failure_traces: int = Field(
         50, ge=0, le=100_000, description="failing episodes saved as traces, at most (the first ones)"
     )
+    max_record_traces: int = Field(
+        100, ge=0, le=100_000,
+        description="record traces (each generation's best, and each candidate group's best) saved, at most "
+        "(the first ones; a count of files, 0 to 100000)",
+    )
     params: dict[str, Any] = Field(
         default_factory=dict, description="the attacker's hyper-parameters, checked by the attacker"
     )

@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -90,26 +89,78 @@ def test_a_rollout_that_raises_is_recorded_invalid_and_the_rest_is_kept():
     assert out[1].episode is None and "no_such_policy" in out[1].error and out[1].attempts == 2
 
 
-def test_a_worker_that_dies_is_replaced_and_no_rollout_is_lost():
+class KillingEvaluator(ProcessEvaluator):
+    """Worker processes whose worker is killed (SIGKILL) the moment it reports starting chosen tasks:
+    ``once`` on their first attempt only, ``always`` on every attempt (event-driven, no timer)."""
+
+    def __init__(self, scenario, workers=2, once=(), always=()):
+        super().__init__(scenario, workers)
+        self.once, self.always, self.kills = set(once), set(always), []
+
+    def map(self, tasks, on_done=None, on_start=None):
+        def start(task, pid):
+            if task.index in self.once or task.index in self.always:
+                self.once.discard(task.index)
+                self.kills.append(task.index)
+                os.kill(pid, signal.SIGKILL)
+
+        return super().map(tasks, on_done, start)
+
+
+def test_a_worker_that_dies_is_replaced_and_only_its_task_is_flown_again():
     sc = _short()
-    ev = ProcessEvaluator(sc, workers=2)
     tasks = [Task(i, i, Noise().spec()) for i in range(8)]
+    ev = KillingEvaluator(sc, workers=2, once={3, 5})
+    done = []
     try:
-        ev.map(tasks[:2])  # the pool is up
-        victim = ev._pool._processes  # noqa: SLF001  (the test needs a real worker to kill)
-        pid = next(iter(victim))
-        killer = threading.Timer(0.3, os.kill, (pid, signal.SIGKILL))
-        killer.start()
-        out = ev.map(tasks)
-        killer.join()
+        out = ev.map(tasks, on_done=done.append)
     finally:
         ev.close()
-    assert ev.restarts >= 1
+    assert ev.kills == [3, 5] and ev.restarts == 2
     assert [o.index for o in out] == list(range(8))
-    assert all(o.episode is not None for o in out), [o.error for o in out]
+    assert all(o.episode is not None and o.error is None for o in out), [o.error for o in out]
+    # Two deaths in one batch: an attempt charged to each dead worker's task, to no other.
+    assert [o.attempts for o in out] == [1, 1, 1, 2, 1, 2, 1, 1]
+    assert sorted(o.index for o in done) == list(range(8))  # one callback per task, final outcome
     reference = SerialEvaluator(sc).map(tasks)
     for a, b in zip(out, reference, strict=True):
         assert np.array_equal(a.episode.data, b.episode.data)
+
+
+def test_two_worker_deaths_in_one_generation_change_nothing_in_the_run_folder(tmp_path):
+    sc = _short(episodes=12)
+    Campaign.start(sc, tmp_path / "calm", SerialEvaluator(sc)).run()
+    ev = KillingEvaluator(sc, workers=2, once={1, 4})  # both in generation 0 (population 6)
+    try:
+        info = Campaign.start(sc, tmp_path / "hit", ev).run()
+    finally:
+        ev.close()
+    assert ev.kills == [1, 4] and info["status"] == "finished"
+    for name in ("episodes.csv", "generations.csv", "best.json"):
+        assert (tmp_path / "hit" / name).read_text() == (tmp_path / "calm" / name).read_text(), name
+
+
+def test_a_task_that_kills_its_worker_every_time_is_invalid_and_the_campaign_warns(tmp_path, monkeypatch):
+    import ast_toolkit.evaluate as evaluate
+
+    killers = []
+
+    def make(scenario, workers=0, backend="process", address=None):
+        killers.append(KillingEvaluator(scenario, workers=2, always={2}))
+        return killers[-1]
+
+    monkeypatch.setattr(evaluate, "make_evaluator", make)
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(_short(episodes=6).to_toml())
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["run", str(scenario), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert killers[0].kills == [2, 2]  # max_attempts = 2
+    rows = _rows(out)
+    assert [r["valid"] for r in rows] == ["1", "1", "0", "1", "1", "1"]
+    assert rows[2]["error"] == "the worker process died (killed by signal 9)" and rows[2]["fitness"] == ""
+    assert "warning: episode 2: the worker process died (killed by signal 9), 2 attempts; recorded invalid" \
+        in result.output
 
 
 def test_an_existing_run_is_not_overwritten(tmp_path):

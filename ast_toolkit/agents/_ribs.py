@@ -3,9 +3,14 @@
 The archive is a :class:`ribs.archives.GridArchive` over the four behaviour descriptors of
 :mod:`ast_toolkit.behaviour`, ``COVERAGE_BINS`` cells each (the coverage grid of ``compare``),
 and the objective is the campaign fitness. pyribs objects are not saved (that would need
-pickling); the checkpoint is the seed and the history of (solutions, objectives, measures), which
-:meth:`RibsAgent._load` replays into a fresh scheduler, checking that it asks for the same
-solutions again.
+pickling); the checkpoint is the seed and the history of (solutions, objectives, measures,
+valid), which :meth:`RibsAgent._load` replays into a fresh scheduler, checking that it asks for the
+same solutions again.
+
+Invalid episodes (``Result.valid`` False) never enter the archive: the scheduler adds only the
+valid candidates, and tells the emitters that each invalid one was not added (status 0) with the
+lowest improvement value of the batch's valid candidates (0 when none is valid), so an
+``EvolutionStrategyEmitter``'s ranking puts it among the last.
 """
 
 from __future__ import annotations
@@ -18,8 +23,29 @@ from ast_toolkit.agents.base import Agent, Candidate, Result
 from ast_toolkit.behaviour import COVERAGE_BINS, DESCRIPTORS
 
 
+class _ValidOnlyScheduler(Scheduler):
+    """A pyribs scheduler that adds to its archive only the solutions marked valid in ``valid``."""
+
+    valid: np.ndarray | None = None
+
+    def _add_to_archives(self, data):
+        valid = self.valid
+        if valid is None or valid.all():
+            return super()._add_to_archives(data)
+        n = len(valid)
+        status, value = np.zeros(n, dtype=np.int32), np.zeros(n, dtype=np.float64)
+        if valid.any():
+            info = super()._add_to_archives({k: None if v is None else v[valid] for k, v in data.items()})
+            status[valid] = info["status"]
+            value[valid] = info["value"]
+            value[~valid] = float(np.min(info["value"]))
+        return {"status": status, "value": value}
+
+
 class RibsAgent(Agent):
     """Base of the pyribs attackers: subclasses build the emitters in :meth:`emitters`."""
+
+    append_only = ("history",)
 
     def __init__(self, params, space, rng):
         super().__init__(params, space, rng)
@@ -35,7 +61,7 @@ class RibsAgent(Agent):
             solution_dim=self.space.dim, dims=[COVERAGE_BINS] * len(DESCRIPTORS),
             ranges=[(0.0, 1.0)] * len(DESCRIPTORS), seed=self.seed,
         )
-        self.scheduler = Scheduler(self.archive, self.emitters(self.archive, self.seed))
+        self.scheduler = _ValidOnlyScheduler(self.archive, self.emitters(self.archive, self.seed))
         self._solutions: np.ndarray | None = None
 
     def center(self) -> np.ndarray:
@@ -46,12 +72,21 @@ class RibsAgent(Agent):
         return [Candidate(x.copy()) for x in self._solutions]
 
     def _tell(self, asked: list[Candidate], results: list[Result], fitness: np.ndarray) -> dict[str, float]:
-        measures = np.stack([np.zeros(len(DESCRIPTORS)) if r.descriptor is None else r.descriptor for r in results])
-        self.scheduler.tell(fitness, measures)
-        self.history.append((self._solutions.tolist(), fitness.tolist(), measures.tolist()))
+        valid = np.array([r.valid and r.descriptor is not None for r in results])
+        measures = np.stack([r.descriptor if ok else np.zeros(len(DESCRIPTORS)) for r, ok in zip(results, valid, strict=True)])
+        self._tell_scheduler(fitness, measures, valid)
+        entry = (self._solutions.tolist(), fitness.tolist(), measures.tolist())
+        self.history.append(entry if valid.all() else (*entry, valid.tolist()))
         stats = self.archive.stats
         return {"archive/cells": float(stats.num_elites), "archive/coverage": float(stats.coverage),
                 "archive/qd_score": float(stats.qd_score)}
+
+    def _tell_scheduler(self, fitness: np.ndarray, measures: np.ndarray, valid: np.ndarray) -> None:
+        self.scheduler.valid = valid
+        try:
+            self.scheduler.tell(fitness, measures)
+        finally:
+            self.scheduler.valid = None
 
     def _state(self) -> dict:
         return {"seed": self.seed, "history": self.history}
@@ -60,9 +95,11 @@ class RibsAgent(Agent):
         self.seed = int(state["seed"])
         self._build()
         self.history = []
-        for sols, fit, meas in state["history"]:
+        for entry in state["history"]:
+            sols, fit, meas = entry[:3]
+            valid = np.asarray(entry[3], dtype=bool) if len(entry) > 3 else np.ones(len(fit), dtype=bool)
             again = np.asarray(self.scheduler.ask(), dtype=np.float64)
             if not np.array_equal(again, np.asarray(sols)):
                 raise ValueError("replaying the pyribs history asked for other solutions (version change?)")
-            self.scheduler.tell(np.asarray(fit), np.asarray(meas))
-            self.history.append((sols, fit, meas))
+            self._tell_scheduler(np.asarray(fit), np.asarray(meas), valid)
+            self.history.append(tuple(entry))

@@ -54,7 +54,11 @@ class Result:
 
     Attributes:
         fitness: the campaign objective, higher is better (see ``ast_toolkit.campaign.OBJECTIVES``).
-        valid: False when the rollout faulted or failed; its fitness is then the worst seen.
+        valid: False when the episode is invalid (its ``sim_fault`` oracle fired, its rollout raised,
+            or its worker died): it is evidence of nothing. Its fitness is then a penalty, the
+            generation's worst valid fitness (0 when none is valid), so that attackers that rank
+            every candidate rank it last; it carries no descriptor, observations or transitions,
+            and attackers keep it out of their archives and replay buffers.
         failed: True when any oracle fired (a finding).
         obs_sum, obs_sq_sum, obs_count: sums of the observations seen, for state normalisation.
         descriptor: the episode's behaviour descriptors, (4,) in [0, 1] (:mod:`ast_toolkit.behaviour`).
@@ -114,6 +118,9 @@ class Agent:
     Config: ClassVar[type[AgentConfig]] = AgentConfig
     default_policy: ClassVar[str] = "mlp"
     needs_bounded: ClassVar[bool] = False
+    #: Keys of :meth:`_state` that are lists only ever appended to (a replayed history): the
+    #: campaign keeps them in an append-only file instead of rewriting them in every checkpoint.
+    append_only: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, params: dict[str, Any], space: Parameterisation, rng: np.random.Generator):
         try:

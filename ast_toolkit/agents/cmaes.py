@@ -7,7 +7,11 @@ pycma draws its samples from numpy's global generator, which it seeds at constru
 wrapper gives each instance its own global-generator state (restored before and saved after every
 pycma call), so two campaigns in one process do not disturb each other. The checkpoint is the
 seed and the history of (solutions, fitness) per generation: loading replays it into a fresh
-strategy, which reaches exactly the same state, without pickling anything.
+strategy, which reaches exactly the same state, without pickling anything (the history only grows:
+the campaign keeps it in its append-only history file, not in every checkpoint).
+
+Invalid episodes (``Result.valid`` False) are told with the campaign's penalty, the generation's
+worst valid fitness, so pycma ranks them with the worst (it must rank every sample it drew).
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ class CMAES(Agent):
     Config = CMAESConfig
     default_policy = "fourier"
     DEGENERATE: ClassVar[dict] = {"sigma": 0.0}
+    append_only = ("history",)
 
     def __init__(self, params, space, rng):
         super().__init__(params, space, rng)

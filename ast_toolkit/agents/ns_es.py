@@ -7,6 +7,11 @@ to its ``k`` nearest neighbours in an archive of the descriptors seen in earlier
 ES update of :mod:`ast_toolkit.agents.es` uses z(novelty) as its fitness. After each generation
 the candidates' descriptors join the archive. (One novelty-seeking agent; the paper's
 meta-population of M agents is M independent campaigns here.)
+
+Invalid episodes (``Result.valid`` False) have no descriptor: they never join the archive, and
+their novelty is the generation's lowest valid novelty (0 when none is valid), so the update ranks
+them with the least novel. The archive only grows: checkpoints keep it in the campaign's
+append-only history file.
 """
 
 from __future__ import annotations
@@ -41,15 +46,19 @@ class NSES(ES):
     Config = NSESConfig
     default_policy = "mlp"
     DEGENERATE: ClassVar[dict] = {"sigma": 0.0}
+    append_only = ("archive",)
 
     def __init__(self, params, space, rng):
         super().__init__(params, space, rng)
         self.archive = np.zeros((0, len(DESCRIPTORS)))
 
     def shaped_fitness(self, asked: list[Candidate], results: list[Result], fitness: np.ndarray):
-        desc = np.stack([np.zeros(len(DESCRIPTORS)) if r.descriptor is None else r.descriptor for r in results])
+        valid = np.array([r.valid and r.descriptor is not None for r in results])
+        desc = np.array([r.descriptor for r, ok in zip(results, valid, strict=True) if ok]).reshape(-1, len(DESCRIPTORS))
         # The first generation has no archive: its novelty is measured among itself.
-        nov = novelty(desc, self.archive if len(self.archive) else desc, self.config.k)
+        nov_valid = novelty(desc, self.archive if len(self.archive) else desc, self.config.k)
+        nov = np.full(len(results), float(nov_valid.min()) if len(nov_valid) else 0.0)
+        nov[valid] = nov_valid
         self.archive = np.concatenate([self.archive, desc])
         return zscore(nov), {"novelty/mean": float(nov.mean()), "novelty/archive": float(len(self.archive))}
 
