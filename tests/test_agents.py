@@ -260,3 +260,45 @@ def test_es_defaults_to_the_parameterisations_natural_scale():
         assert np.std(np.concatenate([c.theta for c in cands])) == pytest.approx(scale, rel=0.1)
     given = make_agent("curiosity_es", {"sigma": 0.05, "learning_rate": 0.01}, parameterisation("fourier"), 0)
     assert (given.sigma, given.lr) == (0.05, 0.01)
+
+
+def _told(cands, valid, rng):
+    """One result per candidate, every other one (``valid`` False) invalid, all with descriptors and
+    transitions, so that an attacker that ignored ``valid`` would take the invalid ones in."""
+    out = []
+    for c, ok in zip(cands, valid, strict=True):
+        obs = rng.normal(size=(12, 17))
+        out.append(Result(_objective(np.resize(c.theta, 3)) if ok else -1.0, valid=ok, descriptor=_descriptor(c.theta),
+                          observations=obs, actions=np.tanh(obs[:, :2]), rewards=obs[:, 0].copy(), terminated=True))
+    return out
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_an_invalid_result_enters_no_archive_no_buffer_and_is_never_the_best(name):
+    rng = np.random.default_rng(3)
+    agent = make_agent(name, {}, _space(name), 0)
+    cands = agent.ask()
+    agent.tell(_told(cands, [False] * len(cands), rng))  # a generation that is all invalid
+    assert agent.best_theta is None and agent.best_fitness == -np.inf
+    cands = agent.ask()
+    valid = [i % 2 == 0 for i in range(len(cands))]
+    agent.tell(_told(cands, valid, rng))
+    if any(valid):
+        best = max((i for i in range(len(cands)) if valid[i]), key=lambda i: _objective(np.resize(cands[i].theta, 3)))
+        assert np.array_equal(agent.best_theta, cands[best].theta)
+    if isinstance(agent, SAC):
+        # Only the valid episodes' transitions (12 frames each, terminal, stride 1 at most) are stored.
+        assert agent.stored <= 12 * sum(valid) and agent.buffer.size == agent.stored
+        if not any(valid):
+            assert agent.stored == 0
+    if name == "ns_es":
+        assert len(agent.archive) == sum(valid)
+    if name in ("map_elites", "cma_me"):
+        elites = agent.archive.data("solution")
+        thetas = [cands[i].theta for i in range(len(cands)) if valid[i]]
+        assert 1 <= len(elites) <= len(thetas)
+        assert all(any(np.array_equal(e, t) for t in thetas) for e in elites)
+        # The checkpoint's replay gives the same archive (the valid mask is in the history).
+        again = make_agent(name, {}, _space(name), 0)
+        again.load_state_dict(json.loads(json.dumps(agent.state_dict())))
+        assert again.archive.stats.num_elites == agent.archive.stats.num_elites

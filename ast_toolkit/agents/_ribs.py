@@ -9,8 +9,8 @@ same solutions again.
 
 Invalid episodes (``Result.valid`` False) never enter the archive: the scheduler adds only the
 valid candidates, and tells the emitters that each invalid one was not added (status 0) with the
-lowest improvement value of the batch's valid candidates (0 when none is valid), so an
-``EvolutionStrategyEmitter``'s ranking puts it among the last.
+lowest improvement value of the batch's valid candidates, so an ``EvolutionStrategyEmitter``'s
+ranking puts it among the last; an emitter whose whole batch is invalid is told nothing.
 """
 
 from __future__ import annotations
@@ -24,9 +24,29 @@ from ast_toolkit.behaviour import COVERAGE_BINS, DESCRIPTORS
 
 
 class _ValidOnlyScheduler(Scheduler):
-    """A pyribs scheduler that adds to its archive only the solutions marked valid in ``valid``."""
+    """A pyribs scheduler that adds to its archive only the solutions marked valid in ``valid``, and
+    tells an emitter nothing of a batch that is all invalid (pyribs 0.12's ``Scheduler.tell``, with
+    that filter; an emitter told "nothing added" would restart from an elite of a maybe empty archive)."""
 
     valid: np.ndarray | None = None
+
+    def tell(self, objective, measures, **fields) -> None:
+        valid = self.valid
+        if valid is None or valid.all():
+            return super().tell(objective, measures, **fields)
+        if self._last_called != "ask":
+            raise RuntimeError("tell() was called without calling ask().")
+        self._last_called = "tell"
+        data = self._validate_tell_data({"objective": objective, "measures": measures, **fields})
+        add_info = self._add_to_archives(data)
+        pos = 0
+        for emitter, n in zip(self._emitters, self._num_emitted, strict=True):
+            end = pos + n
+            if valid[pos:end].any():
+                emitter.tell(**{name: None if arr is None else arr[pos:end] for name, arr in data.items()},
+                             add_info={name: arr[pos:end] for name, arr in add_info.items()})
+            pos = end
+        return None
 
     def _add_to_archives(self, data):
         valid = self.valid

@@ -11,6 +11,9 @@ where sigma_R is the standard deviation of the 2b returns used. V2 also normalis
 input by the running mean and standard deviation of every state seen so far (the candidates of a
 generation share one snapshot of it, passed as the policy's ``obs_mean`` / ``obs_std``). b = N
 gives V1 / V2, b < N gives V1-t / V2-t. Linear policies by default, as in the paper.
+
+Invalid episodes (``Result.valid`` False) are ranked with the campaign's penalty fitness, the
+generation's worst valid fitness.
 """
 
 from __future__ import annotations

@@ -162,10 +162,12 @@ class Agent:
             raise ValueError(f"{self.name}: {len(self._asked)} candidates were asked, {len(results)} told")
         asked, self._asked = self._asked, None
         fit = np.array([r.fitness for r in results], dtype=np.float64)
-        i = int(np.argmax(fit))
-        if fit[i] > self.best_fitness:
-            self.best_fitness = float(fit[i])
-            self.best_theta = asked[i].theta.copy()
+        valid = np.array([r.valid for r in results], dtype=bool)
+        if valid.any():  # an invalid candidate is never the best, whatever its penalty fitness
+            i = int(np.argmax(np.where(valid, fit, -np.inf)))
+            if fit[i] > self.best_fitness:
+                self.best_fitness = float(fit[i])
+                self.best_theta = asked[i].theta.copy()
         metrics = {
             "search/generation": float(self.generation),
             "search/best_fitness": self.best_fitness,

@@ -9,6 +9,10 @@ with the highest fitness and moves the distribution to their maximum-likelihood 
 
 ``extra_std`` is added to the standard deviation after each update (a common guard against the
 distribution collapsing before it finds anything; 0 gives the lecture's update exactly).
+
+Invalid episodes (``Result.valid`` False) are ranked with the campaign's penalty fitness, the
+generation's worst valid fitness (tied with the worst valid candidate: elites only when fewer valid
+candidates than elites remain).
 """
 
 from __future__ import annotations

@@ -4,6 +4,8 @@ Source: Fontaine et al. (2020), *Covariance Matrix Adaptation for the Rapid Illu
 Behavior Space*; a baseline of the thesis talk. ``emitters`` improvement-ranking CMA-ES emitters
 (``ribs.emitters.EvolutionStrategyEmitter``, ranker ``2imp``, restarting when they stop
 improving the archive) fill the behaviour grid of :mod:`ast_toolkit.agents._ribs`.
+
+Invalid episodes never enter the archive (see :mod:`ast_toolkit.agents._ribs`).
 """
 
 from __future__ import annotations

@@ -21,6 +21,9 @@ transitions (``curiosity_return``; the talk's sum is the other choice), computed
 it was *before* this generation's training (what was new to it). With phi = 1 the agent is the
 plain ES, candidate for candidate. ``curiosity/corr_extrinsic`` logs the population's correlation
 of f^i with f^e: whether curiosity pulls the ES towards the attack or away from it.
+
+Invalid episodes (``Result.valid`` False) are ranked with the campaign's penalty fitness (the
+generation's worst valid fitness), no curiosity bonus, and never train the curiosity model.
 """
 
 from __future__ import annotations
@@ -144,7 +147,8 @@ class CuriosityES(ES):
         c = self.config
         if c.phi >= 1.0:
             return zscore(fitness), {}
-        have = [r.observations is not None and r.actions is not None and len(r.observations) > 1 for r in results]
+        have = [r.valid and r.observations is not None and r.actions is not None and len(r.observations) > 1
+                for r in results]
         f_i = np.array([self.curiosity(r.observations, r.actions) if ok else 0.0
                         for r, ok in zip(results, have, strict=True)])
         batches = [transitions(r.observations, r.actions, c.stride) for r, ok in zip(results, have, strict=True)

@@ -9,6 +9,9 @@ population (z-scores, :func:`zscore`) and steps::
 
 Subclasses change only the fitness the update sees (:meth:`ES.shaped_fitness`): Curiosity-ES
 mixes in a curiosity return, NS-ES replaces it with novelty.
+
+Invalid episodes (``Result.valid`` False) are ranked with the campaign's penalty fitness, the
+generation's worst valid fitness.
 """
 
 from __future__ import annotations

@@ -9,6 +9,9 @@ evaluates ``theta +- epsilon e_j`` for every coordinate j (2n evaluations) and m
 With ``normalize`` the step is ``alpha Delta / |Delta|`` instead (a fixed step length, which
 suits an objective whose scale is unknown). It wants few parameters: the ``fourier`` signal by
 default (18 with 4 harmonics, 36 rollouts per step).
+
+Invalid episodes (``Result.valid`` False) enter the differences with the campaign's penalty
+fitness, the generation's worst valid fitness.
 """
 
 from __future__ import annotations

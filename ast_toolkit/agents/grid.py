@@ -5,6 +5,9 @@ Bergstra and Bengio 2012). Only sensible for a handful of parameters (the lattic
 ``points ** dim`` nodes): it runs over the three-number ``tone`` signal (amplitude, frequency,
 delay) by default. The lattice is visited in lexicographic order, ``population`` nodes per
 generation, and the attacker is done when every node has been evaluated.
+
+Invalid episodes (``Result.valid`` False) are never the best point; they keep the campaign's
+penalty fitness (the generation's worst valid fitness) in the metrics.
 """
 
 from __future__ import annotations

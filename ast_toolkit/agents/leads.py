@@ -62,6 +62,9 @@ u_t and pick the targets; take the SAC updates on the reward above. Every term i
 (``leads/r_attack``, ``leads/r_mi``, ``leads/u_explore``, ``leads/u_repulsion``, ``leads/u_skills``,
 ``leads/novelty``, ``leads/r_leads``, ``leads/reward``, batch means) with the SR loss, the MI bound
 on the generation's own states (``leads/mi_bound``) and each skill's mean fitness.
+
+Invalid episodes (``Result.valid`` False) never enter the replay buffer, the successor-state
+training sets or the start-state mean; their penalty fitness counts only in the metrics.
 """
 
 from __future__ import annotations
@@ -126,8 +129,8 @@ def successor_transitions(result: Result, step: int, stride: int) -> tuple[np.nd
     the time limit such frames are dropped (there is no state to learn from). None without
     transitions.
     """
-    if result.observations is None or result.actions is None or len(result.observations) < 2:
-        return None
+    if not result.valid or result.observations is None or result.actions is None or len(result.observations) < 2:
+        return None  # an invalid episode never enters the replay buffer
     obs, act = result.observations, result.actions
     n = len(obs)
     t = np.arange(0, n - 1, stride)
@@ -495,12 +498,12 @@ class Leads(SAC):
         per_skill = [[] for _ in range(k)]
         per_skill_actions = [[] for _ in range(k)]
         for i, r in enumerate(results):
-            if r.observations is not None and len(r.observations) and r.actions is not None:
+            if r.valid and r.observations is not None and len(r.observations) and r.actions is not None:
                 per_skill[self.skill_of(i)].append(r.observations)
                 per_skill_actions[self.skill_of(i)].append(r.actions)
         if not any(per_skill):
             return metrics
-        starts = [r.observations[0] for r in results if r.observations is not None and len(r.observations)]
+        starts = [r.observations[0] for r in results if r.valid and r.observations is not None and len(r.observations)]
         self.start = np.mean(starts, axis=0).astype(np.float32)
         if self.sr_trained:
             # The SR of the last generation joins the past (the talk's m_k, k < t), with its policy's anchor.

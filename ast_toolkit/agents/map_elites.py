@@ -4,6 +4,8 @@ Source: Mouret and Clune (2015), *Illuminating search spaces by mapping elites*;
 the thesis talk. The archive keeps the best candidate of each behaviour cell
 (:mod:`ast_toolkit.agents._ribs`); a ``ribs.emitters.GaussianEmitter`` mutates elites drawn from
 it (from the origin while it is empty) with standard deviation ``sigma``.
+
+Invalid episodes never enter the archive (see :mod:`ast_toolkit.agents._ribs`).
 """
 
 from __future__ import annotations

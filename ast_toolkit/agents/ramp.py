@@ -28,6 +28,9 @@ reward of a minibatch (s, a, r_attack, s'):
 With lambda_exp = lambda_imit = 0 the SAC updates are exactly those of ``sac`` (the classifiers
 draw from generators of their own). Every term is logged: ``ramp/r_attack``, ``ramp/r_exp``,
 ``ramp/r_imit``, ``ramp/reward`` (batch means), and the classifiers' losses.
+
+Invalid episodes (``Result.valid`` False) never enter the replay buffer or the classifier's
+state sets (own and nominal); their penalty fitness counts only in the metrics.
 """
 
 from __future__ import annotations
@@ -279,9 +282,9 @@ class _Ramp(SAC):
     def _before_updates(self, asked: list[Candidate], results: list[Result]) -> dict[str, float]:
         c = self.config
         own = [r.observations for a, r in zip(asked, results, strict=True)
-               if not self._is_nominal(a) and r.observations is not None and len(r.observations)]
+               if not self._is_nominal(a) and r.valid and r.observations is not None and len(r.observations)]
         nominal = [r.observations for a, r in zip(asked, results, strict=True)
-                   if self._is_nominal(a) and r.observations is not None and len(r.observations)]
+                   if self._is_nominal(a) and r.valid and r.observations is not None and len(r.observations)]
         if nominal:
             self.nominal.replace_all(np.concatenate(nominal).astype(np.float32), self.ramp_rng)
         metrics: dict[str, float] = {}

@@ -3,6 +3,9 @@
 Source: the policy-search lecture ("Random Search"; Bergstra and Bengio 2012, *Random Search for
 Hyper-Parameter Optimization*). The baseline every user compares against first: it does not learn,
 so whatever it finds within a budget is what the model gives away to chance.
+
+Invalid episodes (``Result.valid`` False) are never the best candidate; they keep the
+campaign's penalty fitness (the generation's worst valid fitness) in the metrics.
 """
 
 from __future__ import annotations

@@ -21,6 +21,9 @@ Checkpoints are JSON: tensors and the replay buffer as base64 float32 bytes with
 Everything random is drawn from generators the learner owns (a torch generator for the actor's
 noise, a numpy generator for the minibatches), so an attacker resumed from its JSON checkpoint
 takes exactly the steps an uninterrupted one takes.
+
+Invalid episodes (``Result.valid`` False) never enter the replay buffer; their penalty fitness
+(the generation's worst valid fitness) counts only in the metrics.
 """
 
 from __future__ import annotations
@@ -448,8 +451,8 @@ def episode_transitions(result: Result, stride: int) -> tuple[np.ndarray, ...] |
     the episode ended in a terminal state (done = 1, s' = its own state, unused by the target); on
     the time limit there is no next state to learn from.
     """
-    if result.observations is None or result.actions is None or result.rewards is None:
-        return None
+    if not result.valid or result.observations is None or result.actions is None or result.rewards is None:
+        return None  # an invalid episode never enters the replay buffer
     obs, act, rew = result.observations, result.actions, result.rewards
     n = len(obs)
     if n == 0:
