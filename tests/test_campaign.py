@@ -175,39 +175,95 @@ def _cli(*args):
     return [sys.executable, "-m", "ast_toolkit.cli", *args], env
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
-def test_an_interrupted_campaign_resumes_to_the_uninterrupted_result(tmp_path, sig):
-    scenario = tmp_path / "short.toml"
+@pytest.fixture(scope="module")
+def short30(tmp_path_factory):
+    """The short scenario with 30 episodes (5 generations) as a file, and its uninterrupted run."""
+    base = tmp_path_factory.mktemp("short30")
+    scenario = base / "short.toml"
     scenario.write_text(_short(episodes=30).to_toml())
-    full = tmp_path / "full"
+    full = base / "full"
     cmd, env = _cli("run", str(scenario), "--out", str(full), "--workers", "1")
     subprocess.run(cmd, env=env, check=True, capture_output=True)
+    return scenario, full
 
-    cut = tmp_path / "cut"
-    cmd, env = _cli("run", str(scenario), "--out", str(cut), "--workers", "1")
-    log = tmp_path / "cut.log"
+
+def _start_cut(scenario, cut, log, workers="1"):
+    cmd, env = _cli("run", str(scenario), "--out", str(cut), "--workers", workers)
     # Ctrl-C as a terminal delivers it, even when the suite itself runs in the background (a
     # background job of a non-interactive shell inherits SIGINT ignored, and so would the campaign).
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=log.open("w"),
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=log.open("w"),
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    gens = cut / "generations.csv"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not (gens.exists() and len(gens.read_text().splitlines()) >= 3):
-        time.sleep(0.05)
-    proc.send_signal(sig)
-    proc.wait(timeout=60)
-    err = log.read_text()
-    info = json.loads((cut / "run.json").read_text())
-    assert info["status"] == "running" and 0 < info["episodes"] < 30
-    if sig == signal.SIGINT:
-        assert proc.returncode == 130 and "--resume" in err and "Traceback" not in err
 
+
+def _wait_for_line(log, needle, proc, timeout_s=120):
+    """Wait until the campaign's stderr (not a terminal: one line per generation) holds ``needle``."""
+    deadline = time.monotonic() + timeout_s
+    while needle not in log.read_text():
+        assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
+        time.sleep(0.05)
+
+
+def _resume_matches(cut, full):
     cmd, env = _cli("run", "--resume", str(cut))
     done = subprocess.run(cmd, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    for name in ("episodes.csv", "generations.csv", "best.json", "checkpoint.json"):
+    for name in ("episodes.csv", "generations.csv", "best.json", "checkpoint.json", "history.jsonl"):
         assert (cut / name).read_text() == (full / name).read_text(), name
     assert json.loads((cut / "run.json").read_text())["status"] == "finished"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
+def test_an_interrupted_campaign_resumes_to_the_uninterrupted_result(tmp_path, sig, short30):
+    scenario, full = short30
+    cut, log = tmp_path / "cut", tmp_path / "cut.log"
+    proc = _start_cut(scenario, cut, log)
+    _wait_for_line(log, "cmaes: 12/30 episodes", proc)  # the second generation is written
+    t0 = time.monotonic()
+    proc.send_signal(sig)
+    proc.wait(timeout=60)
+    stopped_s = time.monotonic() - t0
+    err = log.read_text()
+    info = json.loads((cut / "run.json").read_text())
+    assert info["status"] == "running" and 0 < info["episodes"] < 30
+    if sig != signal.SIGKILL:
+        # Stops at once, the episodes in flight dropped (the bound is generous: a shared machine).
+        assert stopped_s < 20, stopped_s
+        assert "--resume" in err and "Traceback" not in err and "episodes in flight were dropped" in err
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130 and "interrupted during generation" in err
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 143 and "terminated (SIGTERM) during generation" in err
+    _resume_matches(cut, full)
+
+
+def _children(pid):
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(c) for c in path.read_text().split()] if path.exists() else []
+
+
+def _gone(pid):
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] in ("Z", "X")
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+
+
+def test_a_second_ctrl_c_kills_the_workers_at_once_and_the_folder_resumes(tmp_path, short30):
+    scenario, full = short30
+    cut, log = tmp_path / "cut", tmp_path / "cut.log"
+    proc = _start_cut(scenario, cut, log, workers="2")
+    _wait_for_line(log, "cmaes: 6/30 episodes", proc)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2, workers  # the two workers (and multiprocessing's resource tracker)
+    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=30)
+    assert proc.returncode == 130, log.read_text()
+    deadline = time.monotonic() + 30
+    while not all(_gone(w) for w in workers):  # the workers die with the campaign, not later
+        assert time.monotonic() < deadline, [w for w in workers if not _gone(w)]
+        time.sleep(0.05)
+    _resume_matches(cut, full)
 
 
 def test_resume_drops_rows_written_after_the_last_checkpoint(tmp_path):

@@ -1,0 +1,274 @@
+"""Campaign faults: resume that refuses what it cannot trust, invalid episodes that are never
+findings, a bounded checkpoint, capped record traces, file modes, per-episode progress."""
+
+import dataclasses
+import json
+import os
+import shutil
+import tomllib
+
+import pytest
+import tomli_w
+from typer.testing import CliRunner
+
+from ast_toolkit.campaign import HISTORY_FILE, Campaign, CampaignStopped, campaign_settings
+from ast_toolkit.cli import app
+from ast_toolkit.evaluate import ProcessEvaluator, SerialEvaluator
+from ast_toolkit.fileio import atomic_write_text
+from ast_toolkit.sim.episode import ORACLES, Event
+
+from .test_campaign import _rows, _short
+
+runner = CliRunner()
+TABLES = ("episodes.csv", "generations.csv", "best.json", "checkpoint.json")
+
+
+@pytest.fixture(scope="module")
+def one_generation(tmp_path_factory):
+    """A finished run of one generation (6 episodes, CMA-ES) on the short scenario."""
+    out = tmp_path_factory.mktemp("one") / "run"
+    sc = _short(episodes=6)
+    Campaign.start(sc, out, SerialEvaluator(sc)).run()
+    return out
+
+
+@pytest.fixture
+def run_copy(one_generation, tmp_path):
+    dst = tmp_path / "run"
+    shutil.copytree(one_generation, dst)
+    return dst
+
+
+def _resume(run_dir, *args):
+    return runner.invoke(app, ["run", "--resume", str(run_dir), "--budget", "12", *args])
+
+
+def _one_line_error(result, needle):
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    first = result.output.strip().splitlines()
+    assert len(first) == 1 and first[0].startswith("error: ") and needle in first[0], result.output
+
+
+# -- resume trusts nothing it cannot check (issue 14, items 7 and 13) -----------------------------
+
+
+@pytest.mark.parametrize(("section", "key", "value", "needle"), [
+    ("adversary", "u_max_dps", 20.0, "adversary.u_max_dps (3.0 -> 20.0)"),
+    ("campaign", "seed", 7, "campaign.seed (0 -> 7)"),
+])
+def test_resume_refuses_an_edited_scenario_and_names_what_differs(run_copy, section, key, value, needle):
+    path = run_copy / "scenario.toml"
+    data = tomllib.loads(path.read_text())
+    data[section][key] = value
+    path.write_text(tomli_w.dumps(data))
+    before = (run_copy / "episodes.csv").read_text()
+    result = _resume(run_copy)
+    _one_line_error(result, needle)
+    assert (run_copy / "episodes.csv").read_text() == before  # nothing flown, nothing mixed
+
+
+def test_the_settings_hash_leaves_out_the_keys_resume_may_change():
+    sc = _short(episodes=6)
+    moved = sc.with_updates({"campaign.episodes": 800, "campaign.workers": 3, "campaign.backend": "serial",
+                             "campaign.sim_seconds": 5.0})
+    assert campaign_settings(moved) == campaign_settings(sc)
+    assert campaign_settings(sc.with_updates({"campaign.seed": 1})) != campaign_settings(sc)
+
+
+@pytest.mark.parametrize(("damage", "needle"), [
+    ("checkpoint", "checkpoint.json: missing, but generations.csv holds 1 completed generations"),
+    ("episodes", "episodes.csv: missing, but the checkpoint covers 1 generations"),
+    ("generations", "generations.csv: missing, but the checkpoint covers 1 generations"),
+    ("agent", "the checkpoint is of attacker 'nope'"),
+    ("settings", "settings.json: missing"),
+])
+def test_resume_of_a_damaged_folder_is_one_line_and_exit_2(run_copy, damage, needle):
+    if damage == "agent":
+        ckpt = json.loads((run_copy / "checkpoint.json").read_text())
+        ckpt["agent"]["name"] = "nope"
+        (run_copy / "checkpoint.json").write_text(json.dumps(ckpt))
+    else:
+        name = {"checkpoint": "checkpoint.json", "episodes": "episodes.csv", "generations": "generations.csv",
+                "settings": "settings.json"}[damage]
+        (run_copy / name).unlink()
+    _one_line_error(_resume(run_copy), needle)
+
+
+def test_a_run_stopped_in_its_first_generation_restarts_cleanly(tmp_path, one_generation):
+    sc = _short(episodes=6)
+    for case in ("checkpoint at the start", "no checkpoint at all"):
+        cut = tmp_path / case.replace(" ", "-")
+        Campaign.start(sc, cut, SerialEvaluator(sc))  # stopped before its first generation ended
+        if case == "no checkpoint at all":
+            (cut / "checkpoint.json").unlink()
+        # Leftovers of the interruption: a temporary file of an atomic write, a stray table row.
+        (cut / ".episodes.csv.1a2b3c4d.tmp").write_text("half")
+        (cut / "traces").mkdir(exist_ok=True)
+        (cut / "traces" / ".episode-0000001.mcap.deadbeef.tmp").write_bytes(b"half")
+        Campaign.resume(cut, evaluator=SerialEvaluator(sc)).run()
+        for name in TABLES:
+            assert (cut / name).read_text() == (one_generation / name).read_text(), (case, name)
+        assert not list(cut.glob(".*.tmp")) and not list((cut / "traces").glob(".*.tmp"))
+
+
+# -- invalid is never a finding (issue 14, item 9) -------------------------------------------------
+
+
+class FaultingEvaluator(SerialEvaluator):
+    """Flies every task for real, then marks the episodes of ``faulty`` (task indices) invalid with a
+    sim_fault event of ``reason`` at ``frame``, keeping everything else they did (trips included)."""
+
+    def __init__(self, scenario, faulty, reason="nonfinite_action", frame=5):
+        super().__init__(scenario)
+        self.faulty, self.reason, self.frame = set(faulty), reason, frame
+
+    def map(self, tasks, on_done=None):
+        out = super().map(tasks)
+        for o in out:
+            if o.index in self.faulty:
+                ep = o.episode
+                fault = Event(ep.duration_s, "sim_fault", {"reason": self.reason, "frame": self.frame})
+                o.episode = dataclasses.replace(ep, oracles={**ep.oracles, "sim_fault": fault},
+                                                events=[*ep.events, fault], end_reason="sim_fault")
+            if on_done is not None:
+                on_done(o)
+        return out
+
+
+def test_an_invalid_episode_is_never_a_finding(tmp_path):
+    # Random search on a short approach with a strong adversary (20 deg/s): every episode fails.
+    sc = _short(agent="random", episodes=12, params={"population": 6}, policy="mlp", trace_records_only=False,
+                traces_per_generation=6, failure_traces="all").with_updates({"adversary.u_max_dps": 20.0})
+    Campaign.start(sc, tmp_path / "calm", SerialEvaluator(sc)).run()
+    calm = _rows(tmp_path / "calm")
+    failing = {int(r["episode"]) for r in calm if any(r[f"{o}_s"] for o in ORACLES if o != "sim_fault")}
+    tripped = {int(r["episode"]) for r in calm if r["monitor_trip_s"]}
+    faulty = set(range(0, 12, 2))  # marked invalid, whatever they did
+    assert failing & faulty and failing - faulty, "the test needs failing episodes on both sides"
+    info = Campaign.start(sc, tmp_path / "hit", FaultingEvaluator(sc, faulty)).run()
+    assert info["failures"] == len(failing - faulty) and info["trips"] == len(tripped - faulty)
+    assert info["first_trip"] is None or info["first_trip"]["episode"] not in faulty
+    rows = _rows(tmp_path / "hit")
+    for r, c in zip(rows, calm, strict=True):
+        bad = int(r["episode"]) in faulty
+        assert r["valid"] == ("0" if bad else "1")
+        assert (r["invalid_reason"], r["invalid_frame"]) == (("nonfinite_action", "5") if bad else ("", ""))
+        assert r["fitness"] == ("" if bad else c["fitness"])
+        if bad:
+            assert r["trace"] == ""  # no trace of an invalid episode
+        assert r["max_d_deg"] == c["max_d_deg"]  # what it did is still in the table
+    best = json.loads((tmp_path / "hit" / "best.json").read_text())
+    assert best and not {b["episode"] for b in best} & faulty
+    traced = {int(p.stem.split("-")[1]) for p in (tmp_path / "hit" / "traces").glob("episode-*.mcap")}
+    assert traced and not traced & faulty
+    valid_d = [float(r["max_d_deg"]) for r in rows if r["valid"] == "1"]
+    assert info["best_max_d_deg"] == max(valid_d)
+
+
+def test_a_campaign_of_mostly_invalid_episodes_stops_with_exit_3(tmp_path, monkeypatch):
+    import ast_toolkit.evaluate as evaluate
+
+    monkeypatch.setattr(evaluate, "make_evaluator",
+                        lambda sc, *a, **k: FaultingEvaluator(sc, {i for i in range(60) if i % 6 < 4}, "divergence"))
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(_short(episodes=60).to_toml())
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["run", str(scenario), "--out", str(out)])
+    assert result.exit_code == 3, result.output
+    assert "campaign stopped: more than half of the episodes were invalid in 3 generations in a row " \
+           "(generations 0 to 2); commonest reason: divergence (12 of 12 invalid episodes)" in result.output
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "stopped" and "divergence" in info["stop_reason"] and info["episodes"] == 18
+    with pytest.raises(CampaignStopped):  # resuming does not fly on: the same stop, at once
+        Campaign.resume(out, evaluator=FaultingEvaluator(_short(), set())).run()
+    assert len(_rows(out)) == 18
+
+
+# -- the disk (issue 14, item 16) -------------------------------------------------------------------
+
+
+def test_the_checkpoint_stays_small_and_resume_cuts_the_history_back(tmp_path):
+    sc = _short(episodes=24)
+    full = tmp_path / "full"
+    sizes = []
+    camp = Campaign.start(sc, full, SerialEvaluator(sc))
+    camp.run(lambda p: sizes.append((full / "checkpoint.json").stat().st_size))
+    assert len(sizes) == 4
+    # CMA-ES's history (6 solutions and their fitness a generation) goes to history.jsonl, one line a
+    # generation; the checkpoint holds the small state only (today it grew by ~2 KB a generation;
+    # best.json's ten entries, inside it, are full from the second generation on).
+    assert "history" not in json.loads((full / "checkpoint.json").read_text())["agent"]["agent"]
+    assert sizes[3] - sizes[2] < 500, sizes
+    lines = (full / HISTORY_FILE).read_text().splitlines()
+    assert len(lines) == 4 and all(len(json.loads(line)["history"]) == 1 for line in lines)
+    assert json.loads((full / "checkpoint.json").read_text())["history_lines"] == 4
+
+    part = tmp_path / "part"
+    Campaign.start(sc.with_updates({"campaign.episodes": 12}), part, SerialEvaluator(sc)).run()
+    # Cut short between appending its history line and writing its checkpoint, mid-line too.
+    with open(part / HISTORY_FILE, "a") as f:
+        f.write(lines[2] + "\n" + lines[3][:17])
+    Campaign.resume(part, {"campaign.episodes": 24}, SerialEvaluator(sc)).run()
+    for name in (*TABLES, HISTORY_FILE):
+        assert (part / name).read_text() == (full / name).read_text(), name
+
+
+def test_record_traces_are_capped_by_campaign_max_record_traces(tmp_path):
+    sc = _short(episodes=12, trace_records_only=False, traces_per_generation=3, max_failure_traces=0,
+                max_record_traces=4)
+    Campaign.start(sc, tmp_path / "r", SerialEvaluator(sc)).run()
+    traced = [r["episode"] for r in _rows(tmp_path / "r") if r["trace"]]
+    assert len(traced) == 4 == len(list((tmp_path / "r" / "traces").glob("*.mcap")))  # 6 without the cap
+    assert json.loads((tmp_path / "r" / "checkpoint.json").read_text())["record_traces"] == 4
+
+
+@pytest.mark.parametrize(("umask", "mode"), [(0o022, 0o644), (0o077, 0o600), (0o002, 0o664)])
+def test_files_are_written_with_the_umask(tmp_path, umask, mode):
+    old = os.umask(umask)
+    try:
+        path = atomic_write_text(tmp_path / "x.json", "{}\n")
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == mode
+
+
+def test_run_files_and_traces_have_the_same_mode(one_generation):
+    modes = {p.name: p.stat().st_mode & 0o777 for p in [*one_generation.glob("*.*"), *one_generation.glob("traces/*")]}
+    assert len(set(modes.values())) == 1, modes
+
+
+# -- progress (issue 15, item 6) ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("backend", ["serial", "process"])
+def test_the_progress_callback_sees_every_episode(tmp_path, backend):
+    sc = _short(episodes=12)
+    ev = SerialEvaluator(sc) if backend == "serial" else ProcessEvaluator(sc, workers=2)
+    seen, gens = [], []
+    try:
+        info = Campaign.start(sc, tmp_path / backend, ev).run(lambda p: gens.append(len(seen)), on_episode=seen.append)
+    finally:
+        ev.close()
+    assert len(seen) == info["episodes"] == 12 and gens == [6, 12]
+    assert sorted(o.index for o in seen) == list(range(12))
+
+
+def test_without_a_terminal_progress_is_one_plain_line_per_generation(tmp_path):
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(_short(episodes=12).to_toml())
+    result = runner.invoke(app, ["run", str(scenario), "--out", str(tmp_path / "run"), "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    lines = [line for line in result.output.splitlines() if line.startswith("cmaes: ")]
+    assert [line.split(",")[0] for line in lines] == ["cmaes: 6/12 episodes", "cmaes: 12/12 episodes"]
+    assert "eta 0:" in lines[0] and "eta -" in lines[1]
+
+
+def test_the_progress_counts_simulated_seconds_against_a_simulated_time_budget(tmp_path):
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(_short(episodes=0, sim_seconds=60.0).to_toml())
+    result = runner.invoke(app, ["run", str(scenario), "--out", str(tmp_path / "run"), "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    lines = [line for line in result.output.splitlines() if line.startswith("cmaes: ")]
+    gens = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert len(lines) == gens["generations"] and lines[-1].split(",")[0] == f"cmaes: {gens['sim_seconds']:,.0f}/60 simulated s"
