@@ -27,6 +27,7 @@ import os
 import re
 import socket
 import sys
+from collections.abc import Callable
 from types import ModuleType
 from typing import Any
 
@@ -164,16 +165,29 @@ class RayEvaluator:
         """The process id of each actor, by slot (waits for the actors to be up)."""
         return self._ray.get([a.pid.remote() for a in self._actors])
 
-    def map(self, tasks: list[Task]) -> list[Outcome]:
-        """Outcomes of ``tasks``, in the same order, flown by whichever actor is idle."""
+    def map(self, tasks: list[Task], on_done: Callable[[Outcome], None] | None = None) -> list[Outcome]:
+        """Outcomes of ``tasks``, in the same order, flown by whichever actor is idle.
+
+        ``on_done`` is called on the driver with each task's final outcome as it comes in. An actor
+        that dies charges an attempt to the one task it was flying, no other. An interrupted map
+        (Ctrl-C) kills the actors at once: the tasks in flight are dropped.
+        """
         if not self._actors:
             raise RuntimeError("RayEvaluator.map() after close()")
-        ray = self._ray
         results: dict[int, Outcome] = {}
         attempts = [0] * len(tasks)
         queue = collections.deque(range(len(tasks)))
         idle = collections.deque(range(len(self._actors)))
         running: dict[Any, tuple[int, int]] = {}  # object ref -> (actor slot, task position)
+        try:
+            self._fly(tasks, on_done, results, attempts, queue, idle, running)
+        except BaseException:
+            self.close()  # Ctrl-C, SIGTERM: the actors go at once, the tasks in flight with them
+            raise
+        return [results[i] for i in range(len(tasks))]
+
+    def _fly(self, tasks, on_done, results, attempts, queue, idle, running) -> None:
+        ray = self._ray
         while queue or running:
             while queue and idle:
                 slot, i = idle.popleft(), queue.popleft()
@@ -195,7 +209,8 @@ class RayEvaluator:
                 queue.append(i)
             else:
                 results[i] = outcome
-        return [results[i] for i in range(len(tasks))]
+                if on_done is not None:
+                    on_done(outcome)
 
     def close(self) -> None:
         """Kill the actors; shut down the Ray instance this evaluator started (leave a joined cluster)."""

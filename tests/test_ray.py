@@ -13,7 +13,6 @@ import subprocess
 import sys
 import tempfile
 import textwrap
-import threading
 import time
 from pathlib import Path
 
@@ -93,8 +92,10 @@ def test_episodes_are_the_same_on_ray_as_on_worker_processes(tmp_path, cluster):
     # line, on a campaign started on worker processes and resumed on the cluster.
     sc = _short(episodes=12, workers=2)
     Campaign.start(sc, tmp_path / "process").run()
-    info = Campaign.start(_short(episodes=12, workers=1, backend="ray", address=cluster), tmp_path / "ray1").run()
-    assert info["episodes"] == 12
+    seen = []  # the per-episode progress callback, through the Ray evaluator's map
+    info = Campaign.start(_short(episodes=12, workers=1, backend="ray", address=cluster),
+                          tmp_path / "ray1").run(on_episode=seen.append)
+    assert info["episodes"] == 12 and sorted(o.index for o in seen) == list(range(12))
 
     scenario = tmp_path / "short.toml"
     scenario.write_text(_short(episodes=6, workers=1).to_toml())
@@ -120,10 +121,14 @@ def test_an_actor_that_dies_is_replaced_and_no_rollout_is_lost(cluster):
     try:
         ev.map(tasks[:2])  # both actors are up, their simulators made
         pids = ev.actor_pids()
-        killer = threading.Timer(0.3, os.kill, (pids[0], signal.SIGKILL))
-        killer.start()
-        out = ev.map(tasks)
-        killer.join()
+        killed = []
+
+        def kill_once(outcome):  # on the first result: actor 0 is flying a task, or is handed one next
+            if not killed:
+                killed.append(outcome.index)
+                os.kill(pids[0], signal.SIGKILL)
+
+        out = ev.map(tasks, on_done=kill_once)
         after = ev.actor_pids()
         again = ev.map(tasks[:2])
     finally:
