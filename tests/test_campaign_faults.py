@@ -272,3 +272,16 @@ def test_the_progress_counts_simulated_seconds_against_a_simulated_time_budget(t
     lines = [line for line in result.output.splitlines() if line.startswith("cmaes: ")]
     gens = json.loads((tmp_path / "run" / "run.json").read_text())
     assert len(lines) == gens["generations"] and lines[-1].split(",")[0] == f"cmaes: {gens['sim_seconds']:,.0f}/60 simulated s"
+
+
+@pytest.mark.parametrize(("agent", "params"), [("map_elites", {"population": 3}), ("ns_es", {"population": 4})])
+def test_attackers_with_an_append_only_history_resume_exactly(tmp_path, agent, params):
+    n = 2 * params["population"]
+    sc = _short(agent=agent, episodes=n, params=params)
+    Campaign.start(sc, tmp_path / "full", SerialEvaluator(sc)).run()
+    part = tmp_path / "part"
+    Campaign.start(sc.with_updates({"campaign.episodes": n // 2}), part, SerialEvaluator(sc)).run()
+    Campaign.resume(part, {"campaign.episodes": n}, SerialEvaluator(sc)).run()
+    for name in (*TABLES, HISTORY_FILE):
+        assert (part / name).read_text() == (tmp_path / "full" / name).read_text(), name
+    assert len((part / HISTORY_FILE).read_text().splitlines()) == 2
