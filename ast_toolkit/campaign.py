@@ -521,7 +521,7 @@ class Campaign:
         valid_fit = [f for f in fitness if f is not None]
         worst = min(valid_fit) if valid_fit else 0.0
         # Once per episode: the attacker, the episodes table and the trace choice all use them.
-        descs = [None if o.episode is None else descriptors(o.episode, sc) for o in outcomes]
+        descs = [None if f is None else descriptors(o.episode, sc) for o, f in zip(outcomes, fitness, strict=True)]
         # An invalid episode tells the attacker only that it is invalid, with the generation's worst
         # valid fitness as its penalty: no descriptor, no observations, no transitions.
         results = [
@@ -608,7 +608,8 @@ class Campaign:
             })
             for name in ORACLES:
                 row[f"{name}_s"] = ep.oracles[name].time_s if ep.oracles[name] else None
-            row.update(zip(DESCRIPTORS, (float(x) for x in desc), strict=True))
+            if desc is not None:  # an invalid episode has no behaviour descriptors
+                row.update(zip(DESCRIPTORS, (float(x) for x in desc), strict=True))
         return {k: _fmt(row.get(k)) for k in COLUMNS}
 
     def _update_best(self, candidates, specs, fitness, outcomes, keep: int = 10) -> None:

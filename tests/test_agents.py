@@ -269,7 +269,8 @@ def _told(cands, valid, rng):
     for c, ok in zip(cands, valid, strict=True):
         obs = rng.normal(size=(12, 17))
         out.append(Result(_objective(np.resize(c.theta, 3)) if ok else -1.0, valid=ok, descriptor=_descriptor(c.theta),
-                          observations=obs, actions=np.tanh(obs[:, :2]), rewards=obs[:, 0].copy(), terminated=True))
+                          observations=obs, actions=np.tanh(obs[:, :2]), rewards=obs[:, 0].copy(), terminated=True,
+                          obs_sum=obs.sum(axis=0), obs_sq_sum=(obs**2).sum(axis=0), obs_count=len(obs)))
     return out
 
 
@@ -293,6 +294,8 @@ def test_an_invalid_result_enters_no_archive_no_buffer_and_is_never_the_best(nam
             assert agent.stored == 0
     if name == "ns_es":
         assert len(agent.archive) == sum(valid)
+    if name == "ars":  # the state normaliser's statistics
+        assert agent.obs_count == 12 * sum(valid)
     if name in ("map_elites", "cma_me"):
         elites = agent.archive.data("solution")
         thetas = [cands[i].theta for i in range(len(cands)) if valid[i]]

@@ -11,6 +11,7 @@ import pytest
 import tomli_w
 from typer.testing import CliRunner
 
+from ast_toolkit.behaviour import DESCRIPTORS
 from ast_toolkit.campaign import HISTORY_FILE, Campaign, CampaignStopped, campaign_settings
 from ast_toolkit.cli import app
 from ast_toolkit.evaluate import ProcessEvaluator, SerialEvaluator
@@ -158,6 +159,7 @@ def test_an_invalid_episode_is_never_a_finding(tmp_path):
         if bad:
             assert r["trace"] == ""  # no trace of an invalid episode
         assert r["max_d_deg"] == c["max_d_deg"]  # what it did is still in the table
+        assert all((r[k] == "") == bad for k in DESCRIPTORS)  # but it has no behaviour descriptors
     best = json.loads((tmp_path / "hit" / "best.json").read_text())
     assert best and not {b["episode"] for b in best} & faulty
     traced = {int(p.stem.split("-")[1]) for p in (tmp_path / "hit" / "traces").glob("episode-*.mcap")}

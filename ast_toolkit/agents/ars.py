@@ -13,7 +13,7 @@ generation share one snapshot of it, passed as the policy's ``obs_mean`` / ``obs
 gives V1 / V2, b < N gives V1-t / V2-t. Linear policies by default, as in the paper.
 
 Invalid episodes (``Result.valid`` False) are ranked with the campaign's penalty fitness, the
-generation's worst valid fitness.
+generation's worst valid fitness; they never move V2's state normaliser.
 """
 
 from __future__ import annotations
@@ -95,7 +95,7 @@ class ARS(Agent):
             step = c.step_size / (b * sigma_r) * ((r[top, 0] - r[top, 1]) @ self.deltas[top])
             self.theta = self.theta + step
         for res in results:
-            if res.obs_count:
+            if res.valid and res.obs_count:  # an invalid episode never moves the state normaliser
                 if self.obs_sum is None:
                     self.obs_sum = np.zeros_like(res.obs_sum)
                     self.obs_sq_sum = np.zeros_like(res.obs_sq_sum)
