@@ -278,6 +278,8 @@ class ProcessEvaluator:
             while queue or flying:
                 while queue and idle:
                     worker, i = idle.popleft(), queue.popleft()
+                    if not worker.process.is_alive():  # died while idle: replaced, no task charged
+                        worker = replace(worker)
                     attempts[i] += 1
                     flying[id(worker)] = (worker, i)
                     try:

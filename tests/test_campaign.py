@@ -392,3 +392,21 @@ def test_the_ray_backend_without_ray_installed_is_one_message(tmp_path, monkeypa
     assert result.exit_code == 2, result.output
     assert "pip install 'ast_toolkit[ray]'" in result.output and "Traceback" not in result.output
     assert not out.exists()
+
+
+def test_a_worker_that_dies_while_idle_is_replaced_without_charging_a_task():
+    sc = _short()
+    tasks = [Task(i, i, Noise().spec()) for i in range(4)]
+    ev = ProcessEvaluator(sc, workers=2)
+    try:
+        ev.map(tasks[:2])
+        victim = ev.worker_pids()[0]
+        os.kill(victim, signal.SIGKILL)
+        while ev._pool[0].process.is_alive():  # noqa: SLF001  (wait for the death to be seen)
+            time.sleep(0.01)
+        out = ev.map(tasks)
+        after = ev.worker_pids()
+    finally:
+        ev.close()
+    assert ev.restarts == 1 and victim not in after and len(after) == 2
+    assert [o.attempts for o in out] == [1, 1, 1, 1] and all(o.error is None for o in out)
