@@ -399,6 +399,9 @@ class CampaignConfig(_Section):
         'its behaviour cell (README "Behaviour descriptors"); "all": save every failing episode.')
     max_failure_traces: int = _field(
         50, "Failing episodes saved as traces, at most (the first ones found).", ge=0, le=100_000)
+    max_record_traces: int = _field(
+        100, "Record traces (each generation's best, and each candidate group's best) saved, at most (the "
+        "first ones), a count of files.", ge=0, le=100_000)
     params: dict[str, Any] = _field(
         dict, "The attacker's hyper-parameters, by name; each attacker checks its own (an unknown or bad key "
         'is an error naming it). See README "Attackers" for every attacker\'s keys and defaults. Numbers must '

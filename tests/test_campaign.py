@@ -6,7 +6,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -90,26 +89,78 @@ def test_a_rollout_that_raises_is_recorded_invalid_and_the_rest_is_kept():
     assert out[1].episode is None and "no_such_policy" in out[1].error and out[1].attempts == 2
 
 
-def test_a_worker_that_dies_is_replaced_and_no_rollout_is_lost():
+class KillingEvaluator(ProcessEvaluator):
+    """Worker processes whose worker is killed (SIGKILL) the moment it reports starting chosen tasks:
+    ``once`` on their first attempt only, ``always`` on every attempt (event-driven, no timer)."""
+
+    def __init__(self, scenario, workers=2, once=(), always=()):
+        super().__init__(scenario, workers)
+        self.once, self.always, self.kills = set(once), set(always), []
+
+    def map(self, tasks, on_done=None, on_start=None):
+        def start(task, pid):
+            if task.index in self.once or task.index in self.always:
+                self.once.discard(task.index)
+                self.kills.append(task.index)
+                os.kill(pid, signal.SIGKILL)
+
+        return super().map(tasks, on_done, start)
+
+
+def test_a_worker_that_dies_is_replaced_and_only_its_task_is_flown_again():
     sc = _short()
-    ev = ProcessEvaluator(sc, workers=2)
     tasks = [Task(i, i, Noise().spec()) for i in range(8)]
+    ev = KillingEvaluator(sc, workers=2, once={3, 5})
+    done = []
     try:
-        ev.map(tasks[:2])  # the pool is up
-        victim = ev._pool._processes  # noqa: SLF001  (the test needs a real worker to kill)
-        pid = next(iter(victim))
-        killer = threading.Timer(0.3, os.kill, (pid, signal.SIGKILL))
-        killer.start()
-        out = ev.map(tasks)
-        killer.join()
+        out = ev.map(tasks, on_done=done.append)
     finally:
         ev.close()
-    assert ev.restarts >= 1
+    assert ev.kills == [3, 5] and ev.restarts == 2
     assert [o.index for o in out] == list(range(8))
-    assert all(o.episode is not None for o in out), [o.error for o in out]
+    assert all(o.episode is not None and o.error is None for o in out), [o.error for o in out]
+    # Two deaths in one batch: an attempt charged to each dead worker's task, to no other.
+    assert [o.attempts for o in out] == [1, 1, 1, 2, 1, 2, 1, 1]
+    assert sorted(o.index for o in done) == list(range(8))  # one callback per task, final outcome
     reference = SerialEvaluator(sc).map(tasks)
     for a, b in zip(out, reference, strict=True):
         assert np.array_equal(a.episode.data, b.episode.data)
+
+
+def test_two_worker_deaths_in_one_generation_change_nothing_in_the_run_folder(tmp_path):
+    sc = _short(episodes=12)
+    Campaign.start(sc, tmp_path / "calm", SerialEvaluator(sc)).run()
+    ev = KillingEvaluator(sc, workers=2, once={1, 4})  # both in generation 0 (population 6)
+    try:
+        info = Campaign.start(sc, tmp_path / "hit", ev).run()
+    finally:
+        ev.close()
+    assert ev.kills == [1, 4] and info["status"] == "finished"
+    for name in ("episodes.csv", "generations.csv", "best.json"):
+        assert (tmp_path / "hit" / name).read_text() == (tmp_path / "calm" / name).read_text(), name
+
+
+def test_a_task_that_kills_its_worker_every_time_is_invalid_and_the_campaign_warns(tmp_path, monkeypatch):
+    import ast_toolkit.evaluate as evaluate
+
+    killers = []
+
+    def make(scenario, workers=0, backend="process", address=None):
+        killers.append(KillingEvaluator(scenario, workers=2, always={2}))
+        return killers[-1]
+
+    monkeypatch.setattr(evaluate, "make_evaluator", make)
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(_short(episodes=6).to_toml())
+    out = tmp_path / "run"
+    result = runner.invoke(app, ["run", str(scenario), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert killers[0].kills == [2, 2]  # max_attempts = 2
+    rows = _rows(out)
+    assert [r["valid"] for r in rows] == ["1", "1", "0", "1", "1", "1"]
+    assert rows[2]["error"] == "the worker process died (killed by signal 9)" and rows[2]["fitness"] == ""
+    assert "warning: episode 2: the worker process died (killed by signal 9), 2 attempts; recorded invalid" \
+        in result.output
 
 
 def test_an_existing_run_is_not_overwritten(tmp_path):
@@ -124,39 +175,95 @@ def _cli(*args):
     return [sys.executable, "-m", "ast_toolkit.cli", *args], env
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
-def test_an_interrupted_campaign_resumes_to_the_uninterrupted_result(tmp_path, sig):
-    scenario = tmp_path / "short.toml"
+@pytest.fixture(scope="module")
+def short30(tmp_path_factory):
+    """The short scenario with 30 episodes (5 generations) as a file, and its uninterrupted run."""
+    base = tmp_path_factory.mktemp("short30")
+    scenario = base / "short.toml"
     scenario.write_text(_short(episodes=30).to_toml())
-    full = tmp_path / "full"
+    full = base / "full"
     cmd, env = _cli("run", str(scenario), "--out", str(full), "--workers", "1")
     subprocess.run(cmd, env=env, check=True, capture_output=True)
+    return scenario, full
 
-    cut = tmp_path / "cut"
-    cmd, env = _cli("run", str(scenario), "--out", str(cut), "--workers", "1")
-    log = tmp_path / "cut.log"
+
+def _start_cut(scenario, cut, log, workers="1"):
+    cmd, env = _cli("run", str(scenario), "--out", str(cut), "--workers", workers)
     # Ctrl-C as a terminal delivers it, even when the suite itself runs in the background (a
     # background job of a non-interactive shell inherits SIGINT ignored, and so would the campaign).
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=log.open("w"),
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=log.open("w"),
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    gens = cut / "generations.csv"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not (gens.exists() and len(gens.read_text().splitlines()) >= 3):
-        time.sleep(0.05)
-    proc.send_signal(sig)
-    proc.wait(timeout=60)
-    err = log.read_text()
-    info = json.loads((cut / "run.json").read_text())
-    assert info["status"] == "running" and 0 < info["episodes"] < 30
-    if sig == signal.SIGINT:
-        assert proc.returncode == 130 and "--resume" in err and "Traceback" not in err
 
+
+def _wait_for_line(log, needle, proc, timeout_s=120):
+    """Wait until the campaign's stderr (not a terminal: one line per generation) holds ``needle``."""
+    deadline = time.monotonic() + timeout_s
+    while needle not in log.read_text():
+        assert proc.poll() is None and time.monotonic() < deadline, log.read_text()
+        time.sleep(0.05)
+
+
+def _resume_matches(cut, full):
     cmd, env = _cli("run", "--resume", str(cut))
     done = subprocess.run(cmd, env=env, capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
-    for name in ("episodes.csv", "generations.csv", "best.json", "checkpoint.json"):
+    for name in ("episodes.csv", "generations.csv", "best.json", "checkpoint.json", "history.jsonl"):
         assert (cut / name).read_text() == (full / name).read_text(), name
     assert json.loads((cut / "run.json").read_text())["status"] == "finished"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
+def test_an_interrupted_campaign_resumes_to_the_uninterrupted_result(tmp_path, sig, short30):
+    scenario, full = short30
+    cut, log = tmp_path / "cut", tmp_path / "cut.log"
+    proc = _start_cut(scenario, cut, log)
+    _wait_for_line(log, "cmaes: 12/30 episodes", proc)  # the second generation is written
+    t0 = time.monotonic()
+    proc.send_signal(sig)
+    proc.wait(timeout=60)
+    stopped_s = time.monotonic() - t0
+    err = log.read_text()
+    info = json.loads((cut / "run.json").read_text())
+    assert info["status"] == "running" and 0 < info["episodes"] < 30
+    if sig != signal.SIGKILL:
+        # Stops at once, the episodes in flight dropped (the bound is generous: a shared machine).
+        assert stopped_s < 20, stopped_s
+        assert "--resume" in err and "Traceback" not in err and "episodes in flight were dropped" in err
+    if sig == signal.SIGINT:
+        assert proc.returncode == 130 and "interrupted during generation" in err
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 143 and "terminated (SIGTERM) during generation" in err
+    _resume_matches(cut, full)
+
+
+def _children(pid):
+    path = Path(f"/proc/{pid}/task/{pid}/children")
+    return [int(c) for c in path.read_text().split()] if path.exists() else []
+
+
+def _gone(pid):
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] in ("Z", "X")
+    except (FileNotFoundError, ProcessLookupError):
+        return True
+
+
+def test_a_second_ctrl_c_kills_the_workers_at_once_and_the_folder_resumes(tmp_path, short30):
+    scenario, full = short30
+    cut, log = tmp_path / "cut", tmp_path / "cut.log"
+    proc = _start_cut(scenario, cut, log, workers="2")
+    _wait_for_line(log, "cmaes: 6/30 episodes", proc)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2, workers  # the two workers (and multiprocessing's resource tracker)
+    proc.send_signal(signal.SIGINT)
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=30)
+    assert proc.returncode == 130, log.read_text()
+    deadline = time.monotonic() + 30
+    while not all(_gone(w) for w in workers):  # the workers die with the campaign, not later
+        assert time.monotonic() < deadline, [w for w in workers if not _gone(w)]
+        time.sleep(0.05)
+    _resume_matches(cut, full)
 
 
 def test_resume_drops_rows_written_after_the_last_checkpoint(tmp_path):
@@ -284,3 +391,21 @@ def test_the_ray_backend_without_ray_installed_is_one_message(tmp_path, monkeypa
     assert result.exit_code == 2, result.output
     assert "pip install 'ast_toolkit[ray]'" in result.output and "Traceback" not in result.output
     assert not out.exists()
+
+
+def test_a_worker_that_dies_while_idle_is_replaced_without_charging_a_task():
+    sc = _short()
+    tasks = [Task(i, i, Noise().spec()) for i in range(4)]
+    ev = ProcessEvaluator(sc, workers=2)
+    try:
+        ev.map(tasks[:2])
+        victim = ev.worker_pids()[0]
+        os.kill(victim, signal.SIGKILL)
+        while ev._pool[0].process.is_alive():  # noqa: SLF001  (wait for the death to be seen)
+            time.sleep(0.01)
+        out = ev.map(tasks)
+        after = ev.worker_pids()
+    finally:
+        ev.close()
+    assert ev.restarts == 1 and victim not in after and len(after) == 2
+    assert [o.attempts for o in out] == [1, 1, 1, 1] and all(o.error is None for o in out)

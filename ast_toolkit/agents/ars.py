@@ -11,6 +11,9 @@ where sigma_R is the standard deviation of the 2b returns used. V2 also normalis
 input by the running mean and standard deviation of every state seen so far (the candidates of a
 generation share one snapshot of it, passed as the policy's ``obs_mean`` / ``obs_std``). b = N
 gives V1 / V2, b < N gives V1-t / V2-t. Linear policies by default, as in the paper.
+
+Invalid episodes (``Result.valid`` False) are ranked with the campaign's penalty fitness, the
+generation's worst valid fitness; they never move V2's state normaliser.
 """
 
 from __future__ import annotations
@@ -92,7 +95,7 @@ class ARS(Agent):
             step = c.step_size / (b * sigma_r) * ((r[top, 0] - r[top, 1]) @ self.deltas[top])
             self.theta = self.theta + step
         for res in results:
-            if res.obs_count:
+            if res.valid and res.obs_count:  # an invalid episode never moves the state normaliser
                 if self.obs_sum is None:
                     self.obs_sum = np.zeros_like(res.obs_sum)
                     self.obs_sq_sum = np.zeros_like(res.obs_sq_sum)
