@@ -448,7 +448,7 @@ def run(
             except ScenarioError as err:  # a flag's value the scenario rules refuse
                 raise UsageError(_flag_errors(err, str(scenario or DEFAULT_SCENARIO_PATH))) from None
             _check_address(sc, address)
-            _preflight(sc, scenario)
+            _preflight(sc, scenario or DEFAULT_SCENARIO_PATH)
             c = sc.campaign
             run_dir = out or Path("runs") / f"{sc.name}-{c.agent}-seed{c.seed}"
             _check_out(run_dir)
@@ -505,7 +505,7 @@ def compare(
 ) -> None:
     """Run every attacker over seeds at one budget and write the comparison table (Markdown and CSV)."""
     from ast_toolkit.agents.base import AGENTS, AgentError, load_all
-    from ast_toolkit.campaign import CampaignError
+    from ast_toolkit.campaign import CampaignError, CampaignStopped
     from ast_toolkit.compare import Budget, run_all, summarise, write_tables
 
     sc = _load(scenario)
@@ -537,6 +537,9 @@ def compare(
         run_all(sc, names, seeds, the_budget, out, workers, on_run)
     except (CampaignError, AgentError) as err:
         _fail(str(err))
+    except CampaignStopped as err:  # most episodes invalid: the comparison would compare nothing
+        err_console.print(Text.assemble(("error: ", "bold red"), str(err)), highlight=False)
+        raise typer.Exit(3) from None
     except KeyboardInterrupt:
         err_console.print("interrupted; run the same command again to continue where it stopped")
         raise typer.Exit(130) from None

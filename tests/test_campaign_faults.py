@@ -187,6 +187,19 @@ def test_a_campaign_of_mostly_invalid_episodes_stops_with_exit_3(tmp_path, monke
     assert len(_rows(out)) == 18
 
 
+def test_compare_stops_with_exit_3_when_a_campaign_is_mostly_invalid(tmp_path, monkeypatch):
+    import ast_toolkit.compare as compare
+
+    monkeypatch.setattr(compare, "make_evaluator",
+                        lambda sc, *a, **k: FaultingEvaluator(sc, set(range(60)), "divergence"))
+    scenario = tmp_path / "short.toml"
+    scenario.write_text(_short(episodes=60).to_toml())
+    result = runner.invoke(app, ["compare", str(scenario), "--agents", "cmaes", "--seeds", "1", "--budget", "60",
+                                 "--out", str(tmp_path / "cmp")])
+    assert result.exit_code == 3, result.output
+    assert "commonest reason: divergence" in result.output and "Traceback" not in result.output
+
+
 # -- the disk (issue 14, item 16) -------------------------------------------------------------------
 
 

@@ -71,7 +71,7 @@ def test_reset_seed_draws_only_the_dispersion():
     assert abs(d1[0] - d2[0]) * 1000.0 > 0.1 and abs(d1[2] - d2[2]) * 150.0 > 0.01  # h ft, vc kt
 
 
-def test_env_and_rollout_share_one_core(scenario):
+def test_env_and_rollout_give_the_same_episode(scenario):
     # The same actions through the gymnasium shell and through rollout give the same rewards.
     env = A320LandingEnv(scenario)
     obs, info = env.reset(seed=0)

@@ -6,7 +6,6 @@ only where Ray, an optional extra, is not installed (CI installs it).
 """
 
 import os
-import secrets
 import shutil
 import signal
 import socket
@@ -54,9 +53,8 @@ def cluster():
     """The address of a Ray head with HEAD_CPUS CPUs on 127.0.0.1, for this module only."""
     temp_dir = tempfile.mkdtemp(prefix="ray-", dir="/tmp")  # short: Ray's socket paths must fit 107 bytes
     port = _free_port()
-    # Ray 2.61 starts a head only with an authentication token (its default mode is "token"); the
-    # head and every client of this module (the evaluators, the CLI's subprocesses) share one.
-    os.environ.setdefault("RAY_AUTH_TOKEN", secrets.token_hex(32))
+    # Ray 2.61 starts a head only with an authentication token: tests/conftest.py sets the suite's.
+    assert os.environ.get("RAY_AUTH_TOKEN")
     log = Path(temp_dir) / "head.log"
     with log.open("w") as err:
         head = subprocess.Popen(

@@ -419,6 +419,30 @@ def test_one_run_gives_one_row_and_its_own_clusters(run_dirs, tmp_path):
     assert {c["mechanism"] for c in clusters} == {f.mechanism for f in run.failures}
 
 
+def test_a_trip_inside_an_invalid_episode_is_not_counted(run_dirs, tmp_path):
+    import csv
+
+    run = tmp_path / "run"
+    shutil.copytree(run_dirs[0], run)
+    with (run / "episodes.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    header = list(rows[0])
+    before = json.loads((build_report([run], tmp_path / "before").parent / "data" / "overview.json").read_text())[0]
+    # An episode that faulted after a trip: it must count as invalid only (issue 14, item 9).
+    target = next(r for r in rows if not r["monitor_trip_s"])
+    target.update(valid="0", monitor_trip_s="12.5", sim_fault_s="12.6", max_d_deg="99.0",
+                  invalid_reason="divergence", invalid_frame="1260")
+    with (run / "episodes.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, header)
+        w.writeheader()
+        w.writerows(rows)
+    after = json.loads((build_report([run], tmp_path / "after").parent / "data" / "overview.json").read_text())[0]
+    assert after["n_monitor_trip"] == before["n_monitor_trip"]
+    assert after["n_sim_fault"] == before["n_sim_fault"] + 1
+    assert after["best_max_d_deg"] == before["best_max_d_deg"] < 99.0
+    assert after["failing_episodes"] == before["failing_episodes"]
+
+
 # -- compare: intervals and mechanisms ----------------------------------------------------------
 
 

@@ -504,7 +504,10 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
     failure_oracles = tuple(o for o in ORACLES if o != "sim_fault")
     overview = []
     for r in runs:
-        counts = {o: sum(1 for row in r.rows if row.get(f"{o}_s")) for o in ORACLES}
+        # A failure oracle counts in valid episodes only (an invalid episode is never a finding);
+        # sim_fault counts the invalid ones.
+        counts = {o: sum(1 for row in r.rows if row.get(f"{o}_s") and (o == "sim_fault" or row["valid"] == "1"))
+                  for o in ORACLES}
         n_fail, s_fail = _first(r, failure_oracles)
         n_trip, s_trip = _first(r, ("monitor_trip",))
         overview.append({
@@ -513,7 +516,8 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
             "budget_sim_seconds": r.info["budget"]["sim_seconds"], "episodes": r.info["episodes"],
             "sim_seconds": r.info["sim_seconds"], "scenario": r.scenario.name,
             "toolkit": r.info["versions"]["ast_toolkit"], "jsbsim": r.info["versions"]["jsbsim"],
-            "best_max_d_deg": max((float(x["max_d_deg"]) for x in r.rows if x["max_d_deg"]), default=0.0),
+            "best_max_d_deg": max((float(x["max_d_deg"]) for x in r.rows if x["max_d_deg"] and x["valid"] == "1"),
+                                  default=0.0),
             "episodes_to_first_trip": n_trip, "sim_s_to_first_trip": s_trip,
             "episodes_to_first_failure": n_fail, "sim_s_to_first_failure": s_fail,
             "failing_episodes": len(r.failures), "invalid_episodes": sum(1 for x in r.rows if x["valid"] != "1"),
