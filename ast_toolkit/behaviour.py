@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ast_toolkit.contract import Episode
 from ast_toolkit.scenario import Scenario
-from ast_toolkit.sim.episode import Episode
 
 DESCRIPTORS = ("t_max_d", "f_u", "sink", "gap")
 COVERAGE_BINS = 5

@@ -7,7 +7,7 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from ast_toolkit.policy import Policy
+from ast_toolkit.policies import Policy
 from ast_toolkit.scenario import Scenario
 from ast_toolkit.sim.aircraft import Aircraft
 from ast_toolkit.sim.core import rollout
@@ -92,7 +92,7 @@ def bench_workers(scenario: Scenario, episodes: int = 8, repeats: int = 3) -> Wo
     measured alternately ``repeats`` times.
     """
     from ast_toolkit.evaluate import ProcessEvaluator, Task
-    from ast_toolkit.sim.attacks import Noise
+    from ast_toolkit.policies.attacks import Noise
 
     tasks = [Task(i, 1000 + i, Noise().spec()) for i in range(episodes)]
     pools = {w: ProcessEvaluator(scenario, workers=w) for w in (1, 2)}
@@ -157,7 +157,7 @@ def bench_ray(scenario: Scenario, episodes: int = 16, repeats: int = 3, workers:
     """
     from ast_toolkit.evaluate import ProcessEvaluator, Task
     from ast_toolkit.evaluate_ray import RayEvaluator
-    from ast_toolkit.sim.attacks import Noise
+    from ast_toolkit.policies.attacks import Noise
 
     tasks = [Task(i, 1000 + i, Noise().spec()) for i in range(episodes)]
     ray_ev = RayEvaluator(scenario, workers=workers, address=address)

@@ -54,14 +54,14 @@ import numpy as np
 
 import ast_toolkit
 from ast_toolkit.agents.base import Agent, Result, make_agent
-from ast_toolkit.agents.params import Parameterisation, parameterisation
 from ast_toolkit.behaviour import DESCRIPTORS, coverage_cell, descriptors
 from ast_toolkit.candidates import append_candidates, truncate_candidates
+from ast_toolkit.contract import ORACLES, Episode
 from ast_toolkit.evaluate import Evaluator, Outcome, Task, make_evaluator
 from ast_toolkit.fileio import atomic_write_text
 from ast_toolkit.mechanism_facts import FACT_COLUMNS, episode_fact_row
+from ast_toolkit.policies.params import Parameterisation, parameterisation
 from ast_toolkit.scenario import Scenario, ScenarioError, load_scenario
-from ast_toolkit.sim.episode import ORACLES, Episode
 from ast_toolkit.traces import write_trace
 
 
@@ -237,9 +237,8 @@ class Campaign:
         self.stop_reason: str | None = None
 
     def _space(self) -> Parameterisation:
-        from ast_toolkit.agents.base import AGENTS, load_all
+        from ast_toolkit.agents import AGENTS
 
-        load_all()
         c = self.scenario.campaign
         name = c.policy or (AGENTS[c.agent].default_policy if c.agent in AGENTS else "mlp")
         return parameterisation(name, hidden=c.hidden, harmonics=c.harmonics, frame_s=self.scenario.fcc.frame_s)

@@ -144,7 +144,7 @@ def _preflight(sc: Scenario, where: Path) -> None:
 
 
 def _build_attack(kind: str, params: list[str], frame_s: float):
-    from ast_toolkit.sim.attacks import ATTACKS
+    from ast_toolkit.policies.attacks import ATTACKS
 
     if kind not in ATTACKS:
         raise UsageError(f"--attack {kind!r}: unknown attack; allowed: {', '.join(ATTACKS)}")
@@ -178,7 +178,7 @@ def simulate(
 ) -> None:
     """Fly one episode, nominal or under a scripted attack, and print what happened."""
     sc = _load(scenario)
-    from ast_toolkit.policy import NOMINAL
+    from ast_toolkit.policies import NOMINAL
     from ast_toolkit.sim.core import rollout
 
     if attack is None and param:
@@ -224,7 +224,7 @@ def bench_sim_cmd(
     """Environment rollout steps/s against raw JSBSim steps/s, same aircraft and step, one run."""
     sc = _load(scenario)
     from ast_toolkit.bench import bench_sim
-    from ast_toolkit.sim.attacks import Noise
+    from ast_toolkit.policies.attacks import Noise
 
     with console.status("measuring ..."):
         b = bench_sim(sc, Noise(), episodes=episodes, repeats=repeats)
@@ -479,9 +479,8 @@ def _check_address(sc: Scenario, address: str | None) -> None:
 @app.command()
 def agents() -> None:
     """List the attackers, their default parameterisation and hyper-parameters."""
-    from ast_toolkit.agents.base import AGENTS, load_all
+    from ast_toolkit.agents import AGENTS
 
-    load_all()
     table = Table(title="attackers")
     for col in ("name", "default policy", "hyper-parameters (defaults)", "source"):
         table.add_column(col)
@@ -504,7 +503,7 @@ def compare(
     out: Annotated[Path | None, typer.Option(help="folder for the runs and the tables (default runs/compare-<scenario>)")] = None,
 ) -> None:
     """Run every attacker over seeds at one budget and write the comparison table (Markdown and CSV)."""
-    from ast_toolkit.agents.base import AGENTS, AgentError, load_all
+    from ast_toolkit.agents import AGENTS, AgentError
     from ast_toolkit.campaign import CampaignError, CampaignStopped
     from ast_toolkit.compare import Budget, run_all, summarise, write_tables
 
@@ -514,7 +513,6 @@ def compare(
             sc = sc.with_updates({"campaign.policy": policy})
         except ScenarioError as err:
             _fail(_flag_errors(err, "--policy"))
-    load_all()
     names = [a.strip() for a in agents.split(",") if a.strip()]
     unknown = [a for a in names if a not in AGENTS]
     if not names or unknown:
@@ -579,7 +577,8 @@ def replay(
     to the last bit: exit code 0 if they do, 1 with the first frame and column (or event) where
     they part if not, 2 if the file is not a readable trace.
     """
-    from ast_toolkit.traces import TraceError, read_trace, replay_trace
+    from ast_toolkit.sim.replay import replay_trace
+    from ast_toolkit.traces import TraceError, read_trace
 
     try:
         tr = read_trace(trace)
@@ -714,7 +713,7 @@ def trace_cmd(
     import json
 
     from ast_toolkit.candidates import find_candidate
-    from ast_toolkit.policy import PolicySpecError, policy_from_spec
+    from ast_toolkit.policies import PolicySpecError, policy_from_spec
     from ast_toolkit.sim.core import rollout
     from ast_toolkit.traces import TraceError, read_trace, write_trace
 

@@ -29,10 +29,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ast_toolkit.policy import Policy, policy_from_spec
+from ast_toolkit.contract import OBS_DIM, Episode
+from ast_toolkit.policies import Policy, policy_from_spec
 from ast_toolkit.scenario import Scenario, scenario_from_dict
-from ast_toolkit.sim.core import OBS_DIM, rollout
-from ast_toolkit.sim.episode import Episode
+from ast_toolkit.sim.core import rollout
 
 
 @dataclass(frozen=True)

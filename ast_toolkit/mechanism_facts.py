@@ -65,7 +65,7 @@ def trip_facts(column: Callable[[str], np.ndarray], trip_time_s: float, scenario
 
     Args:
         column: ``column(name) -> (T,) array`` of the episode's data (an Episode's or a trace's
-            ``__getitem__``), with the columns of :data:`ast_toolkit.sim.episode.COLUMNS`.
+            ``__getitem__``), with the columns of :data:`ast_toolkit.contract.COLUMNS`.
         trip_time_s: the time of the monitor-trip event, s.
         scenario: the episode's scenario (frame length, debounce and confirmation frames).
     """

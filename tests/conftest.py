@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from ast_toolkit.policy import NOMINAL, ConstantPolicy
+from ast_toolkit.policies import NOMINAL, ConstantPolicy
 from ast_toolkit.scenario import Scenario, load_scenario
 from ast_toolkit.sim.core import rollout
 

@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from ast_toolkit.agents.base import AGENTS, AgentError, CallOrderError, Result, load_all, make_agent
-from ast_toolkit.agents.params import Parameterisation, parameterisation
+from ast_toolkit.agents import AGENTS, AgentError, make_agent
+from ast_toolkit.agents.base import CallOrderError, Result
 from ast_toolkit.agents.sac import SAC
+from ast_toolkit.policies.params import Parameterisation, parameterisation
 
-load_all()
 NAMES = sorted(AGENTS)
 TARGET = np.array([0.3, -0.3, 0.6])
 

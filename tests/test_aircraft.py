@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from ast_toolkit import constants as P
-from ast_toolkit.policy import NOMINAL
+from ast_toolkit.policies import NOMINAL
+from ast_toolkit.policies.attacks import Noise
 from ast_toolkit.sim import aircraft as aircraft_module
 from ast_toolkit.sim.aircraft import (
     TRIM_CACHE_SIZE,
@@ -17,7 +18,6 @@ from ast_toolkit.sim.aircraft import (
     initialize,
     trim_approach,
 )
-from ast_toolkit.sim.attacks import Noise
 from ast_toolkit.sim.core import rollout
 
 
@@ -67,7 +67,7 @@ def test_a_reused_executive_drifts_so_reset_recreates_it(scenario):
 _FRESH = """
 import hashlib, sys
 from ast_toolkit.scenario import load_scenario
-from ast_toolkit.sim.attacks import Noise
+from ast_toolkit.policies.attacks import Noise
 from ast_toolkit.sim.core import rollout
 ep = rollout(Noise(), load_scenario(sys.argv[1]), 7)
 sys.stdout.write(hashlib.sha256(ep.data.tobytes()).hexdigest())

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from ast_toolkit.sim.attacks import BangBang, Bounce, Integrator, Noise
+from ast_toolkit.policies.attacks import BangBang, Bounce, Integrator, Noise
 from ast_toolkit.sim.core import rollout
 
 

@@ -16,10 +16,10 @@ from typer.testing import CliRunner
 from ast_toolkit.behaviour import DESCRIPTORS, coverage_cell
 from ast_toolkit.campaign import Campaign, CampaignError, episode_seed, sustained_d
 from ast_toolkit.cli import app
+from ast_toolkit.contract import ORACLES
 from ast_toolkit.evaluate import ProcessEvaluator, SerialEvaluator, Task
+from ast_toolkit.policies.attacks import Noise
 from ast_toolkit.scenario import scenario_from_dict
-from ast_toolkit.sim.attacks import Noise
-from ast_toolkit.sim.episode import ORACLES
 
 from .conftest import DEFAULT_SCENARIO
 
@@ -369,9 +369,8 @@ SMALL = {"random": {"population": 2}, "grid": {"population": 2, "points": 2}, "c
 
 @pytest.mark.parametrize("name", sorted(SMALL))
 def test_every_attacker_runs_a_real_campaign(name, tmp_path):
-    from ast_toolkit.agents.base import AGENTS, load_all
+    from ast_toolkit.agents import AGENTS
 
-    load_all()
     assert set(SMALL) == set(AGENTS), "a new attacker: give it a small setting here"
     policy = "tone" if name in ("grid", "fd") else None
     sc = _short(agent=name, episodes=2, params=SMALL[name], policy=policy)

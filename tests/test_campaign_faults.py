@@ -14,9 +14,9 @@ from typer.testing import CliRunner
 from ast_toolkit.behaviour import DESCRIPTORS
 from ast_toolkit.campaign import HISTORY_FILE, Campaign, CampaignStopped, campaign_settings
 from ast_toolkit.cli import app
+from ast_toolkit.contract import ORACLES, Event
 from ast_toolkit.evaluate import ProcessEvaluator, SerialEvaluator
 from ast_toolkit.fileio import atomic_write_text
-from ast_toolkit.sim.episode import ORACLES, Event
 
 from .test_campaign import _rows, _short
 

@@ -191,7 +191,7 @@ def test_the_wheel_holds_the_default_scenario_and_flies_it_from_any_folder(tmp_p
     ],
 )
 def test_attack_parameters_are_checked_when_built_from_a_spec_too(kind, params, message):
-    from ast_toolkit.policy import PolicySpecError, policy_from_spec
+    from ast_toolkit.policies import PolicySpecError, policy_from_spec
 
     with pytest.raises(PolicySpecError) as err:
         policy_from_spec({"kind": kind, "params": params})

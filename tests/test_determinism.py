@@ -16,10 +16,11 @@ import pytest
 import ast_toolkit.env  # noqa: F401  (registers the environment)
 from ast_toolkit.env import ENV_ID
 from ast_toolkit.evaluate import ProcessEvaluator, SerialEvaluator, Task
-from ast_toolkit.policy import NOMINAL
-from ast_toolkit.sim.attacks import Noise, Sine
+from ast_toolkit.policies import NOMINAL
+from ast_toolkit.policies.attacks import Noise, Sine
 from ast_toolkit.sim.core import LandingSim, rollout
-from ast_toolkit.traces import read_trace, replay_trace, write_trace
+from ast_toolkit.sim.replay import replay_trace
+from ast_toolkit.traces import read_trace, write_trace
 
 #: The issue's dispersion; short episodes (the dependence on history showed from frame 0).
 DISPERSED = {"dispersion.h_sd_ft": 50.0, "dispersion.vc_sd_kts": 3.0, "episode.max_time_s": 4.0}
@@ -32,7 +33,7 @@ def dispersed(scenario):
 
 _FRESH = """
 import hashlib, sys
-from ast_toolkit.policy import NOMINAL
+from ast_toolkit.policies import NOMINAL
 from ast_toolkit.scenario import scenario_from_dict
 from ast_toolkit.sim.core import rollout
 import json

@@ -10,8 +10,8 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from ast_toolkit import ENV_ID
 from ast_toolkit.env.landing import A320LandingEnv
+from ast_toolkit.policies.attacks import BangBang, Noise
 from ast_toolkit.scenario import Scenario, scenario_from_dict
-from ast_toolkit.sim.attacks import BangBang, Noise
 from ast_toolkit.sim.core import rollout
 
 # A 200 ft approach (about 15 s to touchdown) keeps the episodes short.

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
+from ast_toolkit.policies.attacks import Noise
 from ast_toolkit.scenario import LaneParams, MonitorConfig
-from ast_toolkit.sim.attacks import Noise
 from ast_toolkit.sim.core import rollout
 from ast_toolkit.sim.fcc import Lane, Mode, Monitor
 
@@ -29,7 +29,7 @@ def test_sensors_are_interpolated_between_integration_steps(scenario):
     # MON never acts on the aircraft, so runs that differ only in the delay fly the same
     # trajectory. A delay of half an integration step must then read halfway between COM's sample
     # (step 0 of the frame) and the one-step-delay sample (step 1): linear interpolation.
-    from ast_toolkit.sim.attacks import Sine
+    from ast_toolkit.policies.attacks import Sine
 
     step_s = 1.0 / scenario.aircraft.integration_hz
 
@@ -143,8 +143,8 @@ def _spectrum_peak_hz(policy, frame_s: float, frames: int = 1000) -> float:
 
 
 def test_signal_policies_count_time_in_the_scenarios_frame(scenario):
-    from ast_toolkit.agents.params import parameterisation
     from ast_toolkit.campaign import Campaign
+    from ast_toolkit.policies.params import parameterisation
 
     frame_s = 0.02
     slow = scenario.with_updates({"fcc.frame_s": frame_s, "fcc.max_delay_s": 0.005,
@@ -172,8 +172,8 @@ def test_signal_policies_count_time_in_the_scenarios_frame(scenario):
 
 
 def test_a_frequency_at_or_above_nyquist_is_refused():
-    from ast_toolkit.agents.params import FourierPolicy, TonePolicy
-    from ast_toolkit.sim.attacks import Chirp, Sine
+    from ast_toolkit.policies.attacks import Chirp, Sine
+    from ast_toolkit.policies.params import FourierPolicy, TonePolicy
 
     with pytest.raises(ValueError, match="Nyquist frequency 25 Hz of the 0.02 s frame"):
         FourierPolicy(np.zeros(18), f_max_hz=45.0, frame_s=0.02)
@@ -185,7 +185,7 @@ def test_a_frequency_at_or_above_nyquist_is_refused():
 
 
 def test_specs_saved_without_a_frame_are_the_10_ms_frame_and_old_tones_keep_their_mapping():
-    from ast_toolkit.policy import policy_from_spec
+    from ast_toolkit.policies import policy_from_spec
 
     old_fourier = policy_from_spec({"kind": "fourier", "params": {"coefficients": [0.0] * 18}})
     assert old_fourier.frame_s == 0.01 and old_fourier.f_hz[-1] == 45.0
@@ -194,7 +194,7 @@ def test_specs_saved_without_a_frame_are_the_10_ms_frame_and_old_tones_keep_thei
     assert old_tone.f_hz == 10.0 ** (0.35 + 1.35 * 1.0)  # the mapping it was saved with
     new_tone = policy_from_spec(policy_from_spec({"kind": "tone", "params": {"frequency": 1.0}}).spec())
     assert new_tone.f_hz == old_tone.f_hz  # its spec says legacy now: it round-trips
-    from ast_toolkit.agents.params import parameterisation
+    from ast_toolkit.policies.params import parameterisation
 
     made = parameterisation("tone").make(np.array([1.0, 1.0, 1.0]))
     assert made.f_hz == pytest.approx(45.0) and policy_from_spec(made.spec()).f_hz == made.f_hz

@@ -21,11 +21,11 @@ from ast_toolkit.agents.leads import (
     successor_td_loss,
     with_skill,
 )
-from ast_toolkit.agents.params import GaussianMLPPolicy, parameterisation
 from ast_toolkit.campaign import Campaign, episode_seed
 from ast_toolkit.cli import app
+from ast_toolkit.contract import OBS_DIM
 from ast_toolkit.evaluate import SerialEvaluator, Task
-from ast_toolkit.sim.core import OBS_DIM
+from ast_toolkit.policies.params import GaussianMLPPolicy, parameterisation
 from ast_toolkit.traces import read_trace
 
 from .test_campaign import _short

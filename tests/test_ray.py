@@ -34,7 +34,7 @@ from ast_toolkit.campaign import Campaign  # noqa: E402
 from ast_toolkit.cli import app  # noqa: E402
 from ast_toolkit.evaluate import SerialEvaluator, Task  # noqa: E402
 from ast_toolkit.evaluate_ray import RayEvaluator  # noqa: E402
-from ast_toolkit.sim.attacks import Noise  # noqa: E402
+from ast_toolkit.policies.attacks import Noise  # noqa: E402
 
 from .test_campaign import _short  # noqa: E402
 
@@ -152,7 +152,7 @@ def test_without_an_address_a_local_instance_is_started_on_loopback_and_shut_dow
     script = textwrap.dedent("""
         from ast_toolkit.evaluate import Task
         from ast_toolkit.evaluate_ray import RayEvaluator
-        from ast_toolkit.sim.attacks import Noise
+        from ast_toolkit.policies.attacks import Noise
         from tests.test_campaign import _short
 
         ev = RayEvaluator(_short(), workers=1)  # imports Ray: nothing before it may

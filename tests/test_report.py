@@ -29,11 +29,12 @@ from ast_toolkit.cli import app
 from ast_toolkit.compare import Budget, Censored, clopper_pearson, median_ci, summarise, to_markdown
 from ast_toolkit.evaluate import SerialEvaluator
 from ast_toolkit.mechanism_facts import FACT_COLUMNS, episode_fact_row
-from ast_toolkit.policy import NOMINAL
+from ast_toolkit.policies import NOMINAL
+from ast_toolkit.policies.attacks import BangBang, Bounce, Integrator
 from ast_toolkit.scenario import ScenarioError, scenario_from_dict
-from ast_toolkit.sim.attacks import BangBang, Bounce, Integrator
 from ast_toolkit.sim.core import rollout
-from ast_toolkit.traces import read_trace, replay_trace, write_trace
+from ast_toolkit.sim.replay import replay_trace
+from ast_toolkit.traces import read_trace, write_trace
 
 runner = CliRunner()
 

@@ -7,12 +7,12 @@ import pytest
 import torch
 
 from ast_toolkit.agents.base import AgentError, Result, make_agent
-from ast_toolkit.agents.params import GaussianMLPPolicy, parameterisation
 from ast_toolkit.agents.ramp import LipschitzPotential, LogitClassifier, MixtureBuffer
 from ast_toolkit.agents.sac import Actor, episode_transitions
 from ast_toolkit.campaign import Campaign
 from ast_toolkit.evaluate import SerialEvaluator
-from ast_toolkit.policy import policy_from_spec
+from ast_toolkit.policies import policy_from_spec
+from ast_toolkit.policies.params import GaussianMLPPolicy, parameterisation
 
 from .test_campaign import _rows, _short
 

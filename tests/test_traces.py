@@ -30,10 +30,10 @@ from typer.testing import CliRunner
 
 import ast_toolkit
 from ast_toolkit.cli import app
-from ast_toolkit.policy import NOMINAL
-from ast_toolkit.sim.attacks import BangBang, Integrator
+from ast_toolkit.contract import COLUMN_INDEX, COLUMNS, Event
+from ast_toolkit.policies import NOMINAL
+from ast_toolkit.policies.attacks import BangBang, Integrator
 from ast_toolkit.sim.core import rollout
-from ast_toolkit.sim.episode import COLUMN_INDEX, COLUMNS, Event
 from ast_toolkit.traces import TraceError, read_trace, write_trace
 from ast_toolkit.traces.mcap_io import _frame_payloads, read_metadata
 from ast_toolkit.traces.schema import FRAME_COLUMNS, FRAME_GROUPS, FrameMessage, message_class

@@ -9,7 +9,7 @@ with :func:`register`, and built the same way::
         metrics = agent.tell(results)          # one Result per candidate, same order
 
 An attacker sees parameter vectors and the fitness of each; it never touches files, logs or the
-simulator (the campaign turns a vector into a policy with a :class:`~ast_toolkit.agents.params.
+simulator (the campaign turns a vector into a policy with a :class:`~ast_toolkit.policies.params.
 Parameterisation`, flies it and tells the result). :meth:`Agent.state_dict` is JSON data (lists,
 numbers, strings) for checkpoints; :meth:`Agent.load_state_dict` restores it exactly, so a resumed
 campaign asks for the same candidates as an uninterrupted one.
@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
-from ast_toolkit.agents.params import Parameterisation
+from ast_toolkit.policies.params import Parameterisation
 
 
 class AgentError(ValueError):
@@ -233,7 +233,8 @@ class Agent:
         return np.zeros(self.space.dim)
 
 
-#: Attackers by name.
+#: Attackers by name, filled by :func:`register` as each attacker module is imported; the package
+#: :mod:`ast_toolkit.agents` imports every one, so the registry is full once this module is importable.
 AGENTS: dict[str, type[Agent]] = {}
 
 
@@ -247,27 +248,6 @@ def register(cls: type[Agent]) -> type[Agent]:
 
 def make_agent(name: str, params: dict[str, Any], space: Parameterisation, seed: int) -> Agent:
     """The attacker ``name`` with its generator seeded from ``seed``."""
-    load_all()
     if name not in AGENTS:
         raise AgentError(f"unknown attacker {name!r}; allowed: {', '.join(sorted(AGENTS))}")
     return AGENTS[name](params, space, np.random.default_rng(np.random.SeedSequence([seed, 0xA6E])))
-
-
-def load_all() -> None:
-    """Import every attacker module (each registers itself)."""
-    from ast_toolkit.agents import (  # noqa: F401
-        ars,
-        cem,
-        cma_me,
-        cmaes,
-        curiosity_es,
-        es,
-        fd,
-        grid,
-        leads,
-        map_elites,
-        ns_es,
-        ramp,
-        random_search,
-        sac,
-    )

@@ -37,9 +37,7 @@ from torch import nn
 
 from ast_toolkit.agents.base import Candidate, Result, register
 from ast_toolkit.agents.es import ES, ESConfig, zscore
-from ast_toolkit.sim.core import OBS_DIM
-
-ACTION_DIM = 2
+from ast_toolkit.contract import ACTION_DIM, OBS_DIM
 
 
 class ICM(nn.Module):

@@ -82,7 +82,6 @@ from torch import nn
 
 from ast_toolkit.agents.base import Candidate, Result, register
 from ast_toolkit.agents.sac import (
-    ACTION_DIM,
     SAC,
     Actor,
     Batch,
@@ -96,7 +95,7 @@ from ast_toolkit.agents.sac import (
     module_state,
     tensor_state,
 )
-from ast_toolkit.sim.core import OBS_DIM
+from ast_toolkit.contract import ACTION_DIM, OBS_DIM
 
 #: m below this is read as this in the logarithms (the SR is a ratio of densities, >= 0).
 RATIO_FLOOR = 1e-4

@@ -55,8 +55,8 @@ from ast_toolkit.agents.sac import (
     load_module_state,
     module_state,
 )
-from ast_toolkit.policy import NOMINAL
-from ast_toolkit.sim.core import OBS_DIM
+from ast_toolkit.contract import OBS_DIM
+from ast_toolkit.policies import NOMINAL
 
 
 class StateSet:

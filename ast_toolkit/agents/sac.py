@@ -14,7 +14,7 @@ temperature), written in the CleanRL manner: one file, read top to bottom.
 * :func:`train_gym` -- the learner on a Gymnasium environment (``ast-toolkit bench sac-pendulum``
   checks it on ``Pendulum-v1``).
 * :class:`SAC` -- the attacker ``sac``: its candidates are copies of its current stochastic actor
-  (the ``gaussian_mlp`` policy of :mod:`ast_toolkit.agents.params`, flown with the episode's
+  (the ``gaussian_mlp`` policy of :mod:`ast_toolkit.policies.params`, flown with the episode's
   generator), and it learns from every frame the campaign tells it, reward d (deg).
 
 Checkpoints are JSON: tensors and the replay buffer as base64 float32 bytes with their shapes.
@@ -41,10 +41,8 @@ from pydantic import Field
 from torch import nn
 
 from ast_toolkit.agents.base import Agent, AgentConfig, AgentError, Candidate, Result, register
-from ast_toolkit.agents.params import LOG_STD_MAX, LOG_STD_MIN, gaussian_mlp_size
-from ast_toolkit.sim.core import OBS_DIM
-
-ACTION_DIM = 2
+from ast_toolkit.contract import ACTION_DIM, OBS_DIM
+from ast_toolkit.policies.params import LOG_STD_MAX, LOG_STD_MIN, gaussian_mlp_size
 
 
 @dataclass

@@ -57,10 +57,10 @@ from ast_toolkit.analysis.mechanism import (  # noqa: E402
     row_failed,
     row_times,
 )
+from ast_toolkit.contract import ORACLES  # noqa: E402
 from ast_toolkit.fileio import atomic_write_bytes, atomic_write_text  # noqa: E402
 from ast_toolkit.mechanism_facts import FACT_COLUMNS  # noqa: E402
 from ast_toolkit.scenario import Scenario, ScenarioError, scenario_from_dict  # noqa: E402
-from ast_toolkit.sim.episode import ORACLES  # noqa: E402
 from ast_toolkit.traces import Trace, TraceError, read_trace  # noqa: E402
 
 SPECTRUM_BANDS = 24

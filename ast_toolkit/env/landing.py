@@ -10,9 +10,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ast_toolkit.contract import COLUMNS, OBS_CLIP, OBS_DIM, OBSERVATION
 from ast_toolkit.scenario import Scenario, load_scenario
-from ast_toolkit.sim.core import OBS_CLIP, OBS_DIM, OBSERVATION, LandingSim
-from ast_toolkit.sim.episode import COLUMNS
+from ast_toolkit.sim.core import LandingSim
 
 #: The key of ``info`` that carries the toolkit's end-of-episode summary (``info["episode"]`` belongs
 #: to gymnasium's RecordEpisodeStatistics and SB3's Monitor).

@@ -11,7 +11,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from ast_toolkit.sim.episode import COLUMN_INDEX
+from ast_toolkit.contract import COLUMN_INDEX
 
 #: Image size of a render, pixels (width, height).
 SIZE_PX = (640, 480)

@@ -23,7 +23,7 @@ evidence has ``reason`` and ``frame`` (the frame index): ``untrimmable`` (the di
 be trimmed; the episode has no frame, frame 0), ``nonfinite_action`` (the adversary's action at that
 frame was NaN or infinite; the frame is not flown), ``nonfinite_state`` (the state after the frame
 is not finite) or ``divergence`` (height below -20 ft or pitch beyond 90 deg after the frame). Such an
-episode is never a finding (:attr:`~ast_toolkit.sim.episode.Episode.valid` is False). An action
+episode is never a finding (:attr:`~ast_toolkit.contract.Episode.valid` is False). An action
 that is not two numbers is a programming error: :meth:`LandingSim.step` raises ValueError.
 
 Each :class:`LandingSim` owns its aircraft (its own JSBSim executive): simulators never share one.
@@ -36,38 +36,15 @@ import math
 import numpy as np
 
 from ast_toolkit import constants as P
-from ast_toolkit.policy import Policy
+from ast_toolkit.contract import COLUMNS, OBS_CLIP, OBS_DIM, OBSERVATION, ORACLES, Episode, Event
+from ast_toolkit.policies import Policy
 from ast_toolkit.scenario import Scenario
 from ast_toolkit.sim.aircraft import Aircraft, TrimError, trim_approach
-from ast_toolkit.sim.episode import COLUMNS, ORACLES, Episode, Event
 from ast_toolkit.sim.fcc import Lane, Mode, Monitor
 from ast_toolkit.sim.operator import Operator
 
 RAD2DEG = 180.0 / math.pi
 M2FT = 1.0 / 0.3048
-
-#: Observation entries: (name, scale); the observation is value / scale, clipped to +-OBS_CLIP.
-OBSERVATION: tuple[tuple[str, float], ...] = (
-    ("h_agl_ft", 1000.0),
-    ("hdot_fps", 20.0),
-    ("vc_kts", 150.0),
-    ("theta_deg", 10.0),
-    ("q_dps", 5.0),
-    ("alpha_deg", 10.0),
-    ("nz_g", 1.0),
-    ("main_wow", 1.0),
-    ("t_s", 100.0),
-    ("com_order_deg", 20.0),
-    ("mon_order_deg", 20.0),
-    ("d_deg", 3.0),  # replaced by the scenario's threshold
-    ("com_integrator_deg", 20.0),
-    ("mon_integrator_deg", 20.0),
-    ("com_mode", 2.0),
-    ("mon_mode", 2.0),
-    ("monitor_count", 5.0),  # replaced by the scenario's confirm_frames
-)
-OBS_DIM = len(OBSERVATION)
-OBS_CLIP = 10.0
 
 
 class LandingSim:

@@ -8,7 +8,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ast_toolkit.policy import Policy
+from ast_toolkit.policies import Policy
 from ast_toolkit.scenario import Scenario
 from ast_toolkit.sim.core import rollout
 from ast_toolkit.traces.mcap_io import read_trace, write_trace

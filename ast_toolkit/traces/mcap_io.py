@@ -27,7 +27,7 @@ or interrupted write never leaves a partial trace at the final path. Reading che
 (the summary's too), that the file ends at its footer, that it is one of ours, that each frame's
 message carries its frame's time, and that the array the messages give is the one written (its
 digest; in format 2, the data attachment bit for bit): what a viewer shows is what
-:mod:`ast_toolkit.traces.replay` checks. Traces of formats 2 and 1 (five per-frame channels of flat
+:mod:`ast_toolkit.sim.replay` checks. Traces of formats 2 and 1 (five per-frame channels of flat
 messages) read and replay as well: any channel with the ``ast_toolkit.columns`` metadata is taken
 apart by its schema. Nothing read from a file is ever unpickled or evaluated.
 """
@@ -50,7 +50,6 @@ from operator import attrgetter, call
 from pathlib import Path
 from typing import IO, Any, BinaryIO
 
-import jsbsim
 import numpy as np
 import zstandard
 from foxglove_schemas_protobuf.Log_pb2 import Log
@@ -68,9 +67,9 @@ from mcap_protobuf.decoder import DecoderFactory
 from mcap_protobuf.schema import build_file_descriptor_set
 
 import ast_toolkit
-from ast_toolkit.policy import Policy
+from ast_toolkit.contract import COLUMN_INDEX, COLUMNS, ORACLES, Episode, Event
+from ast_toolkit.policies import Policy
 from ast_toolkit.scenario import Scenario, ScenarioError, scenario_from_dict
-from ast_toolkit.sim.episode import COLUMN_INDEX, COLUMNS, ORACLES, Episode, Event
 from ast_toolkit.traces.schema import (
     EVENTS_TOPIC,
     FRAME_COLUMNS,
@@ -346,6 +345,8 @@ def write_trace(
         ValueError: ``seed`` is not the episode's, the data is not (T, len(COLUMNS)), a time is
             not finite, or the policy is not a policy or a spec.
     """
+    import jsbsim  # only its version, here: reading traces does not load the simulator
+
     path = Path(path)
     if seed != episode.seed:
         raise ValueError(f"seed {seed} is not the episode's seed {episode.seed}")

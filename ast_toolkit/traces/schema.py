@@ -1,6 +1,6 @@
 """The protobuf messages of a trace, built from the episode's columns.
 
-Every column of :data:`~ast_toolkit.sim.episode.COLUMNS` is a ``double`` field, named as the column
+Every column of :data:`~ast_toolkit.contract.COLUMNS` is a ``double`` field, named as the column
 (units in the name), of one group message; the groups are the submessages of one per-frame message,
 ``Frame``, on one channel, ``/frame``. So a trace holds each value as the simulation produced it
 (proto3 keeps ``-0.0`` and NaN payloads), and a plot path in Foxglove reads ``/frame.monitor.d_deg``
@@ -35,7 +35,7 @@ from dataclasses import dataclass
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from google.protobuf.message import Message
 
-from ast_toolkit.sim.episode import ACTION_COLUMNS, AIRCRAFT_COLUMNS, COLUMNS, LANE_FIELDS, MONITOR_COLUMNS
+from ast_toolkit.contract import ACTION_COLUMNS, AIRCRAFT_COLUMNS, COLUMNS, LANE_FIELDS, MONITOR_COLUMNS
 
 PACKAGE = "ast_toolkit.trace"
 PROTO_FILE = "ast_toolkit/trace.proto"

@@ -43,7 +43,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ast_toolkit.sim.episode import ORACLES
+from ast_toolkit.contract import ORACLES
 from ast_toolkit.sim.fcc import Mode
 from ast_toolkit.traces.mcap_io import Trace, TraceError, event_text, read_metadata
 

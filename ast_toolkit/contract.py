@@ -1,9 +1,17 @@
-"""The record of one episode: per-frame arrays of every signal, the events, and a summary.
+"""The contract every layer shares: what a policy sees and does, and what an episode records.
 
-Row k of :attr:`Episode.data` describes frame k: the true aircraft state at the frame's start
-``t_k``, the adversary's action, what each lane sampled (COM at ``t_k``, MON at ``t_k + delay``), the
-lanes' modes, integrators and orders, and the discrepancy d. Traces and reports read these columns
-by name (:data:`COLUMNS`); nothing else about an episode is needed to draw it.
+The bottom of the package: it imports nothing of :mod:`ast_toolkit` (only the standard library and
+numpy), and everything above (policies, the simulator, attackers, traces, analysis) reads these
+names from here.
+
+* the observation (:data:`OBSERVATION`: names and scales, :data:`OBS_DIM`, :data:`OBS_CLIP`) a
+  policy sees once per frame, and the action size (:data:`ACTION_DIM`: ``u`` and the MON delay);
+* the episode record: row k of :attr:`Episode.data` describes frame k: the true aircraft state at
+  the frame's start ``t_k``, the adversary's action, what each lane sampled (COM at ``t_k``, MON at
+  ``t_k + delay``), the lanes' modes, integrators and orders, and the discrepancy d. Traces and
+  reports read these columns by name (:data:`COLUMNS`); nothing else about an episode is needed to
+  draw it;
+* the oracle names (:data:`ORACLES`) and the :class:`Event` record.
 """
 
 from __future__ import annotations
@@ -12,6 +20,32 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+#: Observation entries: (name, scale); the observation is value / scale, clipped to +-OBS_CLIP.
+OBSERVATION: tuple[tuple[str, float], ...] = (
+    ("h_agl_ft", 1000.0),
+    ("hdot_fps", 20.0),
+    ("vc_kts", 150.0),
+    ("theta_deg", 10.0),
+    ("q_dps", 5.0),
+    ("alpha_deg", 10.0),
+    ("nz_g", 1.0),
+    ("main_wow", 1.0),
+    ("t_s", 100.0),
+    ("com_order_deg", 20.0),
+    ("mon_order_deg", 20.0),
+    ("d_deg", 3.0),  # replaced by the scenario's threshold
+    ("com_integrator_deg", 20.0),
+    ("mon_integrator_deg", 20.0),
+    ("com_mode", 2.0),
+    ("mon_mode", 2.0),
+    ("monitor_count", 5.0),  # replaced by the scenario's confirm_frames
+)
+OBS_DIM = len(OBSERVATION)
+OBS_CLIP = 10.0
+
+#: The action's size: ``u`` (the pitch-rate set-point) and the MON sampling delay, each in [-1, 1].
+ACTION_DIM = 2
 
 #: Column names of :attr:`Episode.data`, with units in the names.
 AIRCRAFT_COLUMNS = (

@@ -1,6 +1,6 @@
 """What an adversary is to the simulator: a policy from observations to actions.
 
-A policy sees the scaled observation of :mod:`ast_toolkit.sim.core` (see ``OBSERVATION``) once per
+A policy sees the scaled observation of :mod:`ast_toolkit.contract` (see ``OBSERVATION``) once per
 frame and returns an action in [-1, 1]^2: ``u`` (the pitch-rate set-point) and the MON sampling
 delay. :meth:`Policy.reset` is called at the start of each episode with a generator seeded from the
 episode seed, so a stochastic policy is reproducible.
@@ -8,7 +8,9 @@ episode seed, so a stochastic policy is reproducible.
 Every policy is also *data*: :meth:`Policy.spec` gives ``{"kind": ..., "params": {...}}`` made of
 JSON numbers, strings, lists and dicts only (the constructor's arguments, defaults included), and
 :func:`policy_from_spec` builds the same policy again from it. Traces and checkpoints store specs,
-never pickles. A class takes part by setting ``kind`` and is then found through :data:`POLICIES`.
+never pickles. A class takes part by setting ``kind`` and is then found through :data:`POLICIES`;
+the modules of :mod:`ast_toolkit.policies` define every kind, and the package imports them all, so
+the registry is full whenever this module is importable.
 
 Policies of time (the scripted attacks, ``fourier``, ``tone``) take the scenario's frame period
 ``frame_s``; a spec without it is read as the 10 ms frame (:data:`DEFAULT_FRAME_S`), which every
@@ -129,10 +131,6 @@ def policy_from_spec(spec: Any) -> Policy:
     Raises:
         PolicySpecError: unknown kind, or parameters the kind does not take.
     """
-    # The scripted attacks and the parameterised policies register themselves on import.
-    import ast_toolkit.agents.params  # noqa: F401
-    import ast_toolkit.sim.attacks  # noqa: F401
-
     if not isinstance(spec, dict) or not isinstance(spec.get("kind"), str) or not isinstance(
         spec.get("params", {}), dict
     ):
@@ -149,18 +147,3 @@ def policy_from_spec(spec: Any) -> Policy:
     except (TypeError, ValueError) as exc:
         raise PolicySpecError(f"policy kind {kind!r}: {exc}") from None
 
-
-class ConstantPolicy(Policy):
-    """The same action every frame; ``ConstantPolicy(0, -1)`` is the nominal run (no input, no delay)."""
-
-    kind = "constant_action"
-
-    def __init__(self, u: float = 0.0, delay: float = -1.0):
-        self.action = np.array([u, delay], dtype=np.float64)
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        return self.action
-
-
-#: The nominal episode: the operator alone, both lanes sampling at the same instant.
-NOMINAL = ConstantPolicy(0.0, -1.0)

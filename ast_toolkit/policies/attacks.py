@@ -1,6 +1,6 @@
 """Scripted attacks: hand-written adversary policies, one per kind, for calibration and demos.
 
-Each is a :class:`~ast_toolkit.policy.Policy` over the action (u, delay) in [-1, 1]^2, where
+Each is a :class:`~ast_toolkit.policies.base.Policy` over the action (u, delay) in [-1, 1]^2, where
 ``delay = -1`` is no MON delay and ``+1`` is the scenario's ``fcc.max_delay_s``. Three of them
 exercise the weaknesses of DESIGN section 1 on purpose:
 
@@ -21,8 +21,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ast_toolkit.policy import DEFAULT_FRAME_S, Policy, check_below_nyquist, nyquist_hz
-from ast_toolkit.sim.core import OBSERVATION
+from ast_toolkit.contract import OBSERVATION
+from ast_toolkit.policies.base import DEFAULT_FRAME_S, Policy, check_below_nyquist, nyquist_hz
 
 _H_AGL = [n for n, _ in OBSERVATION].index("h_agl_ft")
 _H_SCALE = dict(OBSERVATION)["h_agl_ft"]

@@ -1,7 +1,7 @@
 """Candidate policies of a parameter vector theta: what the search methods search over.
 
 A :class:`Parameterisation` turns a flat vector ``theta`` (shape ``(dim,)``) into a
-:class:`~ast_toolkit.policy.Policy`. Three are defined, by name in :data:`PARAMETERISATIONS`:
+:class:`~ast_toolkit.policies.base.Policy`. Three are defined, by name in :data:`PARAMETERISATIONS`:
 
 * ``mlp``: a closed-loop policy, a one-hidden-layer tanh network from the 17 scaled observations to
   the two actions; with 16 hidden units it has 17*16 + 16 + 16*2 + 2 = 322 weights. The forward
@@ -33,10 +33,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ast_toolkit.policy import DEFAULT_FRAME_S, Policy, check_below_nyquist, top_frequency_hz
-from ast_toolkit.sim.core import OBS_DIM
+from ast_toolkit.contract import ACTION_DIM, OBS_DIM
+from ast_toolkit.policies.base import (
+    DEFAULT_FRAME_S,
+    Policy,
+    check_below_nyquist,
+    policy_from_spec,
+    top_frequency_hz,
+)
 
-ACTION_DIM = 2
 #: Bounds of the Gaussian actor's log standard deviation (a tanh squashes the raw head into them).
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
@@ -164,7 +169,7 @@ class FourierPolicy(Policy):
     """Open-loop u(t) and delay(t) from Fourier coefficients (see the module docstring).
 
     ``coefficients`` = [c0_u, a_u (harmonics), b_u (harmonics), c0_d, a_d, b_d]. ``f_max_hz`` None
-    is :func:`~ast_toolkit.policy.top_frequency_hz` of ``frame_s`` (45 Hz at 10 ms, 22.5 Hz at
+    is :func:`~ast_toolkit.policies.base.top_frequency_hz` of ``frame_s`` (45 Hz at 10 ms, 22.5 Hz at
     20 ms); frequencies are in Hz, ``frame_s`` in s.
 
     Raises:
@@ -205,10 +210,10 @@ TONE_F_MIN_HZ = 0.1
 
 class TonePolicy(Policy):
     """u = amplitude sin(2 pi f t) with a fixed delay; ``frequency`` in [-1, 1] maps log-linearly
-    onto f from 0.1 Hz to ``f_max_hz`` (None: :func:`~ast_toolkit.policy.top_frequency_hz` of
+    onto f from 0.1 Hz to ``f_max_hz`` (None: :func:`~ast_toolkit.policies.base.top_frequency_hz` of
     ``frame_s``, 45 Hz at 10 ms, 22.5 Hz at 20 ms).
 
-    ``legacy_mapping`` is set only by :func:`~ast_toolkit.policy.policy_from_spec` for specs saved
+    ``legacy_mapping`` is set only by :func:`~ast_toolkit.policies.base.policy_from_spec` for specs saved
     before the range followed the frame (they have no ``f_max_hz``): f = 10^(0.35 + 1.35 frequency)
     Hz, 0.1 to 50.1 Hz at the 10 ms frame they were made for, so those traces replay exactly.
 
@@ -300,8 +305,6 @@ def _gaussian_or_given(theta: np.ndarray, hidden: int, policy: dict | None = Non
     """The Gaussian actor of ``theta``, or, when a candidate carries one, the policy of the spec
     ``policy`` (the RAMP attackers ask for nominal episodes this way)."""
     if policy is not None:
-        from ast_toolkit.policy import policy_from_spec
-
         return policy_from_spec(policy)
     return GaussianMLPPolicy(theta, hidden=hidden, deterministic=deterministic)
 

@@ -1,7 +1,7 @@
 """Replay: fly a trace's episode again from what the file holds alone, and compare bit for bit.
 
 The scenario comes from the ``scenario.toml`` attachment, the policy from the ``policy.json`` spec
-(:func:`~ast_toolkit.policy.policy_from_spec`), the seed from the metadata; then
+(:func:`~ast_toolkit.policies.policy_from_spec`), the seed from the metadata; then
 :func:`~ast_toolkit.sim.core.rollout`. Every column of the recorded data array is compared with the
 replayed one as raw float64 bits (so ``-0.0`` differs from ``0.0`` and a NaN equals only the same
 NaN), and every event by its time's bits, kind and evidence. The comparison names the first frame
@@ -16,9 +16,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ast_toolkit.policy import PolicySpecError, policy_from_spec
+from ast_toolkit.contract import COLUMNS, Episode, Event
+from ast_toolkit.policies import PolicySpecError, policy_from_spec
 from ast_toolkit.sim.core import rollout
-from ast_toolkit.sim.episode import COLUMNS, Episode, Event
 from ast_toolkit.traces.mcap_io import Trace, TraceError, json_default
 
 
