@@ -1,0 +1,184 @@
+"""The package's layers point one way: no import cycle, and the search and reading code never loads the simulator.
+
+The import graph (:func:`import_graph`) has one node per module of ``ast_toolkit``, a package's
+``__init__.py`` a node of its own (named as the package), and an edge for every ``import`` or
+``from ... import`` statement anywhere in a file (top level, inside a function, under
+``if TYPE_CHECKING``), relative imports resolved. The rule for an edge from module m:
+
+* ``import a.b.c`` (with or without ``as``): m -> ``a.b.c``;
+* ``from a.b import name``: m -> ``a.b`` (its ``__init__`` when it is a package, which the statement
+  runs), and m -> ``a.b.name`` when that is a module (``from . import x``, ``from pkg import sub``);
+* the parent packages Python initialises on the way (``a``, ``a.b`` for ``import a.b.c``) are not
+  edges: a package's ``__init__`` that imports its own modules, which import their siblings, is
+  the package's face, not a loop between layers; a module reaching a package through its name
+  (``from ast_toolkit.policies import Policy``) is counted by the rule above;
+* an edge from a package's ``__init__`` to itself (``from ast_toolkit.agents import ars`` inside
+  ``agents/__init__.py``) is not a cycle and is left out.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import ast_toolkit
+
+PACKAGE_ROOT = Path(ast_toolkit.__file__).resolve().parent
+
+
+def _modules(root: Path, package: str) -> dict[str, tuple[Path, bool]]:
+    """Dotted module name -> (file, is a package's __init__) for every .py under ``root``."""
+    found = {}
+    for path in sorted(root.rglob("*.py")):
+        parts = list(path.relative_to(root).with_suffix("").parts)
+        is_init = parts[-1] == "__init__"
+        if is_init:
+            parts = parts[:-1]
+        found[".".join([package, *parts])] = (path, is_init)
+    return found
+
+
+def import_graph(root: Path = PACKAGE_ROOT, package: str = "ast_toolkit") -> dict[str, set[str]]:
+    """Module -> the modules of ``package`` it imports, by the rule of this file's docstring."""
+    modules = _modules(root, package)
+    graph: dict[str, set[str]] = {name: set() for name in modules}
+    for name, (path, is_init) in modules.items():
+        here = name if is_init else name.rpartition(".")[0]  # the package relative imports start from
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            targets: list[str] = []
+            if isinstance(node, ast.Import):
+                targets = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = here.split(".")[: len(here.split(".")) - (node.level - 1)]
+                    source = ".".join(base + ([node.module] if node.module else []))
+                else:
+                    source = node.module or ""
+                targets = [source] + [f"{source}.{alias.name}" for alias in node.names]
+            graph[name] |= {t for t in targets if t in modules and t != name}
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted, sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(found)
+
+
+def _write(root: Path, files: dict[str, str]) -> None:
+    for rel, text in files.items():
+        path = root / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(textwrap.dedent(text))
+
+
+def test_the_graph_rule_sees_relative_function_level_and_from_package_imports(tmp_path):
+    root = tmp_path / "pkg"
+    _write(root, {
+        "__init__.py": "",
+        "a.py": "from . import b\n",                       # pkg.a -> pkg (init), pkg.b
+        "b.py": "def f():\n    from .sub.c import g\n",    # inside a function
+        "sub/__init__.py": "from pkg.sub import c\n",      # self edge left out
+        "sub/c.py": "import pkg.a as a\nimport os\n",       # closes a -> b -> sub.c -> a
+        "sub/d.py": "from ..a import x\nfrom pkg.sub import c\n",
+    })
+    graph = import_graph(root, "pkg")
+    assert graph == {
+        "pkg": set(),
+        "pkg.a": {"pkg", "pkg.b"},
+        "pkg.b": {"pkg.sub.c"},
+        "pkg.sub": {"pkg.sub.c"},
+        "pkg.sub.c": {"pkg.a"},
+        "pkg.sub.d": {"pkg.a", "pkg.sub", "pkg.sub.c"},
+    }
+    assert cycles(graph) == [["pkg.a", "pkg.b", "pkg.sub.c"]]
+
+
+def test_a_package_init_importing_its_modules_is_no_cycle_but_reaching_back_through_it_is(tmp_path):
+    root = tmp_path / "pkg"
+    _write(root, {
+        "__init__.py": "from pkg import base, one\n",
+        "base.py": "REGISTRY = {}\n",
+        "one.py": "from pkg.base import REGISTRY\n",
+    })
+    assert cycles(import_graph(root, "pkg")) == []
+    (root / "base.py").write_text("def load():\n    from pkg import one\n")  # the lazy registry fill
+    assert cycles(import_graph(root, "pkg")) == [["pkg", "pkg.base", "pkg.one"]]
+    (root / "base.py").write_text("REGISTRY = {}\n")
+    (root / "one.py").write_text("from pkg import REGISTRY\n")  # through the package's face
+    assert cycles(import_graph(root, "pkg")) == [["pkg", "pkg.one"]]
+
+
+def test_the_package_import_graph_has_no_cycle():
+    graph = import_graph()
+    assert len(graph) > 40 and graph["ast_toolkit.sim.core"] >= {"ast_toolkit.contract", "ast_toolkit.policies"}
+    assert cycles(graph) == [], "import cycles (each a set of modules that import each other)"
+
+
+def test_the_contract_imports_nothing_of_the_package_and_only_the_standard_library_and_numpy():
+    graph = import_graph()
+    assert graph["ast_toolkit.contract"] == set()
+    tree = ast.parse((PACKAGE_ROOT / "contract.py").read_text())
+    roots = {alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import) for alias in node.names}
+    roots |= {node.module.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.ImportFrom) and node.module}
+    assert roots - {"numpy"} <= set(sys.stdlib_module_names), roots
+
+
+def test_the_policies_depend_on_the_contract_only():
+    graph = import_graph()
+    policies = {m for m in graph if m == "ast_toolkit.policies" or m.startswith("ast_toolkit.policies.")}
+    assert policies == {"ast_toolkit.policies", *(f"ast_toolkit.policies.{m}" for m in ("attacks", "base", "nominal", "params"))}
+    for m in sorted(policies):
+        assert graph[m] <= policies | {"ast_toolkit.contract"}, (m, graph[m] - policies)
+
+
+def test_the_attackers_analysis_and_trace_reader_load_neither_jsbsim_nor_the_simulator():
+    code = textwrap.dedent("""
+        import importlib, json, sys
+        from ast_toolkit.agents import AGENTS
+        attackers = sorted({cls.__module__ for cls in AGENTS.values()})
+        for name in attackers + ["ast_toolkit.policies", "ast_toolkit.analysis", "ast_toolkit.analysis.report",
+                                 "ast_toolkit.analysis.mechanism", "ast_toolkit.traces"]:
+            importlib.import_module(name)
+        loaded = sorted(m for m in sys.modules
+                        if m.split(".")[0] == "jsbsim" or m == "ast_toolkit.sim" or m.startswith("ast_toolkit.sim."))
+        print(json.dumps({"attackers": attackers, "loaded": loaded}))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=PACKAGE_ROOT.parent)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout.strip().splitlines()[-1])
+    assert len(got["attackers"]) == 14 and "ast_toolkit.agents.sac" in got["attackers"]
+    assert got["loaded"] == []
