@@ -352,8 +352,7 @@ class CampaignConfig(_Section):
     same meaning."""
 
     agent: str = _field(
-        "cmaes", "Attacker name: one of those `ast-toolkit agents` lists (random, grid, cem, cmaes, fd, ars, es, "
-        "curiosity_es, ns_es, map_elites, cma_me, sac, ramp_kl, ramp_w, leads).",
+        "cmaes", "Attacker name: one of those `ast-toolkit agents` lists (the README's attackers table).",
         min_length=1, max_length=50, pattern=SLUG_PATTERN)
     policy: Literal["mlp", "linear", "fourier", "tone"] | None = _field(
         None, 'Candidate policies: "mlp" (closed loop, 322 weights with hidden = 16), "linear" (closed loop, '
