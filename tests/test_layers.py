@@ -182,3 +182,19 @@ def test_the_attackers_analysis_and_trace_reader_load_neither_jsbsim_nor_the_sim
     got = json.loads(out.stdout.strip().splitlines()[-1])
     assert len(got["attackers"]) == 14 and "ast_toolkit.agents.sac" in got["attackers"]
     assert got["loaded"] == []
+
+
+def test_the_policy_registry_is_full_from_the_base_module_alone_with_no_lazy_import():
+    # Python runs policies/__init__.py (which imports every policy module) before policies.base.
+    code = ("import json, sys; from ast_toolkit.policies.base import POLICIES; "
+            "print(json.dumps({k: c.__module__ for k, c in POLICIES.items()}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=PACKAGE_ROOT.parent)
+    assert out.returncode == 0, out.stderr
+    defined = {}
+    for module in ("attacks", "nominal", "params"):
+        tree = ast.parse((PACKAGE_ROOT / "policies" / f"{module}.py").read_text())
+        for cls in (n for n in tree.body if isinstance(n, ast.ClassDef)):
+            for stmt in cls.body:
+                if isinstance(stmt, ast.Assign) and [t.id for t in stmt.targets if isinstance(t, ast.Name)] == ["kind"]:
+                    defined[stmt.value.value] = f"ast_toolkit.policies.{module}"
+    assert len(defined) == 13 and json.loads(out.stdout) == defined
