@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ast_toolkit.scenario import Scenario
-from ast_toolkit.sim.episode import Episode
+from ast_toolkit.sim.episode import ORACLES, Episode
 
 DESCRIPTORS = ("t_max_d", "f_u", "sink", "gap")
 COVERAGE_BINS = 5
@@ -56,3 +56,17 @@ def coverage_cell(desc: np.ndarray) -> tuple[int, ...]:
 def coverage(descs: np.ndarray) -> int:
     """Number of distinct coverage cells among the rows of ``descs`` (n, 4)."""
     return len({coverage_cell(row) for row in np.atleast_2d(descs)}) if len(descs) else 0
+
+
+def covered_cells(rows: list[dict[str, str]]) -> set[tuple[int, ...]]:
+    """Coverage-grid cells visited by the valid episodes of an episodes table (rows of episodes.csv)."""
+    cells = set()
+    for r in rows:
+        if r["valid"] == "1":
+            cells.add(coverage_cell(np.array([float(r[k]) for k in DESCRIPTORS])))
+    return cells
+
+
+def failing_cells(rows: list[dict[str, str]]) -> set[tuple[int, ...]]:
+    """Coverage-grid cells of the valid episodes in which any failure oracle fired."""
+    return covered_cells([r for r in rows if any(r.get(f"{k}_s", "") != "" for k in ORACLES)])

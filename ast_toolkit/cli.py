@@ -296,7 +296,7 @@ def _run_campaign(camp, label: str) -> dict:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from ast_toolkit.campaign import CampaignStopped
-    from ast_toolkit.evaluate import EvaluatorError
+    from ast_toolkit.tasks import EvaluatorError
 
     c = camp.scenario.campaign
     # The bar counts the budget that applies: episodes, or simulated seconds (an environment-step
@@ -412,7 +412,8 @@ def run(
     """Run a search campaign from the campaign section of a scenario file (flags override it)."""
     from ast_toolkit.agents.base import AgentError
     from ast_toolkit.campaign import Campaign, CampaignError
-    from ast_toolkit.evaluate import EvaluatorError, make_evaluator
+    from ast_toolkit.evaluate import make_evaluator
+    from ast_toolkit.tasks import EvaluatorError
 
     evaluator = None
     try:
@@ -713,8 +714,8 @@ def trace_cmd(
     import csv
     import json
 
-    from ast_toolkit.candidates import find_candidate
     from ast_toolkit.policy import PolicySpecError, policy_from_spec
+    from ast_toolkit.runfolder import find_candidate
     from ast_toolkit.sim.core import rollout
     from ast_toolkit.traces import TraceError, read_trace, write_trace
 
@@ -786,7 +787,7 @@ def bench_ray_cmd(
     """Evaluation throughput on Ray actors against worker processes, same workers, one run."""
     sc = _load(scenario)
     from ast_toolkit.bench import bench_ray
-    from ast_toolkit.evaluate import EvaluatorError
+    from ast_toolkit.tasks import EvaluatorError
 
     try:
         with console.status("measuring ..."):

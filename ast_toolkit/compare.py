@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,10 +42,20 @@ from statistics import mean, median
 from scipy.stats import binom, binomtest
 
 from ast_toolkit.analysis.mechanism import MissingFacts, classify, classify_row
-from ast_toolkit.campaign import Campaign, _read_csv, covered_cells, failing_cells
-from ast_toolkit.evaluate import Evaluator, make_evaluator
+from ast_toolkit.behaviour import covered_cells, failing_cells
+from ast_toolkit.campaign import Campaign, CampaignError
+from ast_toolkit.evaluate import make_evaluator
 from ast_toolkit.fileio import atomic_write_text
+from ast_toolkit.runfolder import (
+    EPISODES_FILE,
+    RUN_FILE,
+    SCENARIO_FILE,
+    RunFolderError,
+    read_csv,
+    read_run_json,
+)
 from ast_toolkit.scenario import Scenario, ScenarioError, load_scenario
+from ast_toolkit.tasks import Evaluator
 
 TABLE_COLUMNS = ("attacker", "policy", "seeds", "tripped", "episodes_to_trip_mean", "episodes_to_trip_median",
                  "sim_s_to_trip_mean", "sim_s_to_trip_median", "failures_mean", "best_d_median_deg",
@@ -104,11 +113,11 @@ def run_mechanisms(run_dir: Path) -> set[str]:
     from ast_toolkit.traces import TraceError, read_trace
 
     try:
-        scenario = load_scenario(run_dir / "scenario.toml")
+        scenario = load_scenario(run_dir / SCENARIO_FILE)
     except ScenarioError:
         return set()
     found = set()
-    for row in _read_csv(run_dir / "episodes.csv"):
+    for row in read_csv(run_dir / EPISODES_FILE):
         try:
             f = classify_row(row, scenario)
         except MissingFacts:  # a run folder from before the trip facts: the trace, if there is one
@@ -162,9 +171,11 @@ def run_all(scenario: Scenario, agents: list[str], seeds: int, budget: Budget, o
         for agent in agents:
             for seed in range(seeds):
                 d = run_dir_for(out, agent, seed)
-                info = d / "run.json"
-                if info.is_file():
-                    status = json.loads(info.read_text())
+                if (d / RUN_FILE).is_file():
+                    try:
+                        status = read_run_json(d)
+                    except RunFolderError as err:  # torn, or of a newer version
+                        raise CampaignError(str(err)) from None
                     if status["status"] == "finished" and status["budget"] == wanted:
                         continue
                     camp = Campaign.resume(d, keys, evaluator)
@@ -186,8 +197,8 @@ def summarise(out: Path, agents: list[str], seeds: int) -> list[dict[str, object
         mechanisms: list[set[str]] = []
         for seed in range(seeds):
             d = run_dir_for(out, agent, seed)
-            infos.append(json.loads((d / "run.json").read_text()))
-            rows = _read_csv(d / "episodes.csv")
+            infos.append(read_run_json(d))
+            rows = read_csv(d / EPISODES_FILE)
             cells, bad = covered_cells(rows), failing_cells(rows)
             cover.append(len(cells))
             union |= cells

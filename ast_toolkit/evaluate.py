@@ -20,102 +20,14 @@ import multiprocessing
 import os
 import signal
 import sys
-import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from multiprocessing import connection
 from multiprocessing.connection import Connection
-from typing import Any, Protocol
+from typing import Any
 
-import numpy as np
-
-from ast_toolkit.policy import Policy, policy_from_spec
 from ast_toolkit.scenario import Scenario, scenario_from_dict
-from ast_toolkit.sim.core import OBS_DIM, rollout
-from ast_toolkit.sim.episode import Episode
-
-
-@dataclass(frozen=True)
-class Task:
-    """One rollout: the candidate's number in the campaign, its episode seed and its policy spec."""
-
-    index: int
-    seed: int
-    policy: dict[str, Any]
-    obs_stats: bool = False
-    record_obs: bool = False
-
-
-@dataclass
-class Outcome:
-    """The rollout of a task: its episode, or the error that prevented it."""
-
-    index: int
-    seed: int
-    episode: Episode | None
-    error: str | None = None
-    attempts: int = 1
-    obs_sum: np.ndarray | None = None
-    obs_sq_sum: np.ndarray | None = None
-    obs_count: int = 0
-    observations: np.ndarray | None = None
-
-
-class EvaluatorError(RuntimeError):
-    """A backend that cannot start for a reason the user can fix (Ray not installed, a cluster out of
-    reach, more workers than the cluster has CPUs): one message, exit code 2 at the command line."""
-
-
-class Evaluator(Protocol):
-    """What a campaign needs of an evaluation backend."""
-
-    workers: int
-
-    def map(self, tasks: list[Task], on_done: Callable[[Outcome], None] | None = None) -> list[Outcome]:
-        """Outcomes of ``tasks``, in the same order; ``on_done`` is called with each final outcome as
-        it comes in (in this process: the campaign's per-episode progress)."""
-        ...
-
-    def close(self) -> None: ...
-
-
-class _ObsStats(Policy):
-    """Wraps a policy; sums the observations it sees (state normalisation) and, with ``keep``,
-    keeps them all (curiosity models learn from the transitions)."""
-
-    def __init__(self, inner: Policy, keep: bool = False):
-        self.inner = inner
-        self.sum = np.zeros(OBS_DIM)
-        self.sq_sum = np.zeros(OBS_DIM)
-        self.count = 0
-        self.kept: list[np.ndarray] | None = [] if keep else None
-
-    def reset(self, rng: np.random.Generator) -> None:
-        self.inner.reset(rng)
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        self.sum += obs
-        self.sq_sum += obs * obs
-        self.count += 1
-        if self.kept is not None:
-            self.kept.append(obs.copy())
-        return self.inner.act(obs)
-
-
-def run_task(task: Task, scenario: Scenario) -> Outcome:
-    """Fly ``task`` in this process; an exception becomes an outcome with its error."""
-    try:
-        policy = policy_from_spec(task.policy)
-        if task.obs_stats or task.record_obs:
-            wrapped = _ObsStats(policy, keep=task.record_obs)
-            episode = rollout(wrapped, scenario, task.seed)
-            kept = np.array(wrapped.kept) if wrapped.kept else None
-            return Outcome(task.index, task.seed, episode, obs_sum=wrapped.sum, obs_sq_sum=wrapped.sq_sum,
-                           obs_count=wrapped.count, observations=kept)
-        return Outcome(task.index, task.seed, rollout(policy, scenario, task.seed))
-    except Exception as exc:  # noqa: BLE001  (a rollout's failure is data, recorded with the task)
-        detail = "".join(traceback.format_exception_only(type(exc), exc)).strip()
-        return Outcome(task.index, task.seed, None, error=detail)
+from ast_toolkit.tasks import MAX_ATTEMPTS, Evaluator, Outcome, Retries, Task, default_workers, run_task
 
 
 class SerialEvaluator:
@@ -123,17 +35,18 @@ class SerialEvaluator:
 
     workers = 1
 
-    def __init__(self, scenario: Scenario, max_attempts: int = 2):
+    def __init__(self, scenario: Scenario, max_attempts: int = MAX_ATTEMPTS):
         self.scenario = scenario
         self.max_attempts = max_attempts
 
     def map(self, tasks: list[Task], on_done: Callable[[Outcome], None] | None = None) -> list[Outcome]:
         out = []
-        for task in tasks:
-            for attempt in range(1, self.max_attempts + 1):
+        retries = Retries(len(tasks), self.max_attempts)
+        for i, task in enumerate(tasks):
+            while True:
+                retries.start(i)
                 outcome = run_task(task, self.scenario)
-                outcome.attempts = attempt
-                if outcome.error is None:
+                if retries.final(i, outcome):
                     break
             out.append(outcome)
             if on_done is not None:
@@ -189,14 +102,6 @@ class _Worker:
     conn: Connection
 
 
-def default_workers() -> int:
-    """One worker per core this process may use."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
-
-
 def _death(process: Any) -> str:
     code = process.exitcode
     how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
@@ -219,7 +124,7 @@ class ProcessEvaluator:
         max_attempts: tries per task before it is recorded as invalid.
     """
 
-    def __init__(self, scenario: Scenario, workers: int = 0, max_attempts: int = 2):
+    def __init__(self, scenario: Scenario, workers: int = 0, max_attempts: int = MAX_ATTEMPTS):
         self.scenario = scenario
         self.workers = workers or default_workers()
         self.max_attempts = max_attempts
@@ -252,14 +157,13 @@ class ProcessEvaluator:
         while len(self._pool) < self.workers:
             self._pool.append(self._spawn())
         results: dict[int, Outcome] = {}
-        attempts = [0] * len(tasks)
+        retries = Retries(len(tasks), self.max_attempts)
         queue = collections.deque(range(len(tasks)))
         idle = collections.deque(self._pool)
         flying: dict[int, tuple[_Worker, int]] = {}  # id(worker) -> (worker, task position)
 
         def finish(i: int, outcome: Outcome) -> None:
-            outcome.attempts = attempts[i]
-            if outcome.error is not None and attempts[i] < self.max_attempts:
+            if not retries.final(i, outcome):
                 queue.append(i)
             else:
                 results[i] = outcome
@@ -280,7 +184,7 @@ class ProcessEvaluator:
                     worker, i = idle.popleft(), queue.popleft()
                     if not worker.process.is_alive():  # died while idle: replaced, no task charged
                         worker = replace(worker)
-                    attempts[i] += 1
+                    retries.start(i)
                     flying[id(worker)] = (worker, i)
                     try:
                         worker.conn.send((i, tasks[i]))
@@ -339,10 +243,6 @@ class ProcessEvaluator:
 
 #: The evaluation backends (``campaign.backend``).
 BACKENDS = ("process", "serial", "ray")
-
-#: The message for ``backend = "ray"`` without Ray installed.
-RAY_MISSING = ("the ray backend needs Ray, an optional extra: pip install 'ast_toolkit[ray]' "
-               "(or choose --backend process)")
 
 
 def make_evaluator(scenario: Scenario, workers: int = 0, backend: str = "process",

@@ -31,8 +31,20 @@ from collections.abc import Callable
 from types import ModuleType
 from typing import Any
 
-from ast_toolkit.evaluate import RAY_MISSING, EvaluatorError, Outcome, Task, default_workers, run_task
 from ast_toolkit.scenario import Scenario, scenario_from_dict
+from ast_toolkit.tasks import (
+    MAX_ATTEMPTS,
+    EvaluatorError,
+    Outcome,
+    Retries,
+    Task,
+    default_workers,
+    run_task,
+)
+
+#: The message for ``backend = "ray"`` without Ray installed.
+RAY_MISSING = ("the ray backend needs Ray, an optional extra: pip install 'ast_toolkit[ray]' "
+               "(or choose --backend process)")
 
 #: Object store of a local Ray instance, bytes. Ray's default reserves 30 % of the memory; an
 #: outcome is a few MB at most and is fetched as soon as it is ready.
@@ -123,7 +135,8 @@ class RayEvaluator:
             cluster has CPUs.
     """
 
-    def __init__(self, scenario: Scenario, workers: int = 0, address: str | None = None, max_attempts: int = 2):
+    def __init__(self, scenario: Scenario, workers: int = 0, address: str | None = None,
+                 max_attempts: int = MAX_ATTEMPTS):
         self.scenario = scenario
         self.max_attempts = max_attempts
         self.restarts = 0
@@ -175,23 +188,23 @@ class RayEvaluator:
         if not self._actors:
             raise RuntimeError("RayEvaluator.map() after close()")
         results: dict[int, Outcome] = {}
-        attempts = [0] * len(tasks)
+        retries = Retries(len(tasks), self.max_attempts)
         queue = collections.deque(range(len(tasks)))
         idle = collections.deque(range(len(self._actors)))
         running: dict[Any, tuple[int, int]] = {}  # object ref -> (actor slot, task position)
         try:
-            self._fly(tasks, on_done, results, attempts, queue, idle, running)
+            self._fly(tasks, on_done, results, retries, queue, idle, running)
         except BaseException:
             self.close()  # Ctrl-C, SIGTERM: the actors go at once, the tasks in flight with them
             raise
         return [results[i] for i in range(len(tasks))]
 
-    def _fly(self, tasks, on_done, results, attempts, queue, idle, running) -> None:
+    def _fly(self, tasks, on_done, results, retries, queue, idle, running) -> None:
         ray = self._ray
         while queue or running:
             while queue and idle:
                 slot, i = idle.popleft(), queue.popleft()
-                attempts[i] += 1
+                retries.start(i)
                 running[self._actors[slot].run.remote(tasks[i])] = (slot, i)
             [ref], _ = ray.wait(list(running), num_returns=1)
             slot, i = running.pop(ref)
@@ -204,8 +217,7 @@ class RayEvaluator:
                 self._replace(slot)
                 outcome = Outcome(tasks[i].index, tasks[i].seed, None, error="the Ray actor died")
             idle.append(slot)
-            outcome.attempts = attempts[i]
-            if outcome.error is not None and attempts[i] < self.max_attempts:
+            if not retries.final(i, outcome):
                 queue.append(i)
             else:
                 results[i] = outcome

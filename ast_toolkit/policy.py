@@ -24,6 +24,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from ast_toolkit.fileio import to_json
+
 #: Policy classes by ``kind`` (filled as the classes are defined; see :func:`policy_from_spec`).
 POLICIES: dict[str, type[Policy]] = {}
 
@@ -62,18 +64,6 @@ class PolicySpecError(ValueError):
     """A policy spec that does not describe a known policy."""
 
 
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    return value
-
-
 class Policy:
     """Base class: override :meth:`act`; override :meth:`reset` for per-episode state.
 
@@ -104,7 +94,7 @@ class Policy:
                     continue  # passed on to the parent's __init__, recorded there
                 if param.kind is inspect.Parameter.VAR_POSITIONAL:
                     raise TypeError(f"{cls.__name__}: *args cannot be recorded in a policy spec")
-                record.setdefault(name, _jsonable(bound.arguments[name]))
+                record.setdefault(name, to_json(bound.arguments[name]))
             init(self, *args, **kw)
 
         cls.__init__ = recording_init

@@ -14,9 +14,10 @@ import pytest
 from typer.testing import CliRunner
 
 from ast_toolkit.behaviour import DESCRIPTORS, coverage_cell
-from ast_toolkit.campaign import Campaign, CampaignError, episode_seed, sustained_d
+from ast_toolkit.campaign import Campaign, CampaignError, episode_seed
 from ast_toolkit.cli import app
 from ast_toolkit.evaluate import ProcessEvaluator, SerialEvaluator, Task
+from ast_toolkit.objectives import sustained_d
 from ast_toolkit.scenario import scenario_from_dict
 from ast_toolkit.sim.attacks import Noise
 from ast_toolkit.sim.episode import ORACLES

@@ -12,10 +12,12 @@ import tomli_w
 from typer.testing import CliRunner
 
 from ast_toolkit.behaviour import DESCRIPTORS
-from ast_toolkit.campaign import HISTORY_FILE, Campaign, CampaignStopped, campaign_settings
+from ast_toolkit.campaign import Campaign, CampaignStopped
 from ast_toolkit.cli import app
 from ast_toolkit.evaluate import ProcessEvaluator, SerialEvaluator
 from ast_toolkit.fileio import atomic_write_text
+from ast_toolkit.resume import campaign_settings
+from ast_toolkit.runfolder import HISTORY_FILE
 from ast_toolkit.sim.episode import ORACLES, Event
 
 from .test_campaign import _rows, _short

@@ -23,13 +23,14 @@ from ast_toolkit.analysis.mechanism import (
     row_failed,
 )
 from ast_toolkit.analysis.report import PAGE_WIDTH_PX, SERIES, UNKNOWN, build_report, load_run
-from ast_toolkit.campaign import Campaign, _fmt
-from ast_toolkit.candidates import CANDIDATES_FILE, read_candidates, truncate_candidates
+from ast_toolkit.campaign import Campaign
 from ast_toolkit.cli import app
 from ast_toolkit.compare import Budget, Censored, clopper_pearson, median_ci, summarise, to_markdown
 from ast_toolkit.evaluate import SerialEvaluator
 from ast_toolkit.mechanism_facts import FACT_COLUMNS, episode_fact_row
 from ast_toolkit.policy import NOMINAL
+from ast_toolkit.runfolder import CANDIDATES_FILE, read_candidates, truncate_candidates
+from ast_toolkit.runfolder import fmt as _fmt
 from ast_toolkit.scenario import ScenarioError, scenario_from_dict
 from ast_toolkit.sim.attacks import BangBang, Bounce, Integrator
 from ast_toolkit.sim.core import rollout
@@ -491,7 +492,7 @@ def test_the_mechanism_rules_and_facts_import_neither_the_simulator_nor_the_camp
     import subprocess
     import sys
 
-    code = ("import sys, ast_toolkit.analysis.mechanism, ast_toolkit.mechanism_facts, ast_toolkit.candidates; "
+    code = ("import sys, ast_toolkit.analysis.mechanism, ast_toolkit.mechanism_facts, ast_toolkit.runfolder; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] == 'jsbsim' or m.startswith("
             "('ast_toolkit.sim', 'ast_toolkit.agents', 'ast_toolkit.campaign', 'ast_toolkit.evaluate'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

@@ -25,6 +25,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from ast_toolkit.agents.params import Parameterisation
+from ast_toolkit.fileio import to_json
 
 
 class AgentError(ValueError):
@@ -86,19 +87,6 @@ class AgentConfig(BaseModel):
     """Base of every attacker's hyper-parameters: unknown keys are errors."""
 
     model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-def to_json(value: Any) -> Any:
-    """Numpy arrays and scalars inside ``value`` as JSON lists and numbers."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, dict):
-        return {k: to_json(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [to_json(v) for v in value]
-    return value
 
 
 class Agent:

@@ -32,7 +32,6 @@ import csv
 import html
 import io
 import json
-import math
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -59,6 +58,15 @@ from ast_toolkit.analysis.mechanism import (  # noqa: E402
 )
 from ast_toolkit.fileio import atomic_write_bytes, atomic_write_text  # noqa: E402
 from ast_toolkit.mechanism_facts import FACT_COLUMNS  # noqa: E402
+from ast_toolkit.runfolder import (  # noqa: E402
+    EPISODES_FILE,
+    RUN_FILES,
+    SCENARIO_FILE,
+    RunFolderError,
+    read_episodes,
+    read_generations,
+    read_run_json,
+)
 from ast_toolkit.scenario import Scenario, ScenarioError, scenario_from_dict  # noqa: E402
 from ast_toolkit.sim.episode import ORACLES  # noqa: E402
 from ast_toolkit.traces import Trace, TraceError, read_trace  # noqa: E402
@@ -71,7 +79,6 @@ STATE_FEATURES = ("h_agl_ft", "hdot_fps", "vc_kts", "theta_deg", "q_dps", "alpha
 COLORS = {"high-frequency input": "#d62728", "integrator drift": "#1f77b4",
           "landing bounce / mode mismatch": "#2ca02c", "other": "#9467bd", "no failure": "#bbbbbb"}
 UNKNOWN = "unknown (no trace, no trip facts)"
-RUN_FILES = ("run.json", "scenario.toml", "episodes.csv", "generations.csv")
 #: Seconds of a representative's trace drawn before and after its trip (or first failure).
 WINDOW_BEFORE_S = 3.0
 WINDOW_AFTER_S = 0.5
@@ -130,58 +137,6 @@ class RunData:
         return str(PurePath(self.given_dir) / rel)
 
 
-def _csv(path: Path, required: tuple[str, ...]) -> tuple[list[dict[str, str]], list[str]]:
-    try:
-        with path.open(newline="") as f:
-            reader = csv.DictReader(f)
-            rows = list(reader)
-            names = list(reader.fieldnames or [])
-    except (OSError, UnicodeDecodeError, csv.Error) as err:
-        raise ReportError(f"{path}: cannot read ({err})") from None
-    missing = [c for c in required if c not in names]
-    if missing:
-        raise ReportError(f"{path}: not a run table (columns missing: {', '.join(missing)})")
-    return rows, names
-
-
-_INT, _NUM, _STR = "an integer", "a number", "a string"
-#: run.json keys the report reads, and what each must be (nested dicts by their own spec).
-RUN_JSON_SPEC: dict[str, Any] = {
-    "agent": _STR, "policy": _STR, "seed": _INT, "episodes": _INT, "sim_seconds": _NUM,
-    "budget": {"episodes": _INT, "sim_seconds": _NUM},
-    "versions": {"ast_toolkit": _STR, "jsbsim": _STR},
-}
-
-
-def _check_run_json(info: Any, where: Path) -> None:
-    """Refuse a run.json without a key the report reads, or with a value of the wrong type."""
-
-    def check(obj: Any, spec: dict[str, Any], prefix: str) -> None:
-        if not isinstance(obj, dict):
-            raise ReportError(f"{where}: {prefix.rstrip('.') or 'the file'} is not a JSON object")
-        for key, want in spec.items():
-            name = prefix + key
-            if key not in obj:
-                raise ReportError(f"{where}: key {name!r} missing (a run.json written by `ast-toolkit run` has it)")
-            value = obj[key]
-            if isinstance(want, dict):
-                check(value, want, name + ".")
-                continue
-            ok = {_INT: isinstance(value, int) and not isinstance(value, bool),
-                  _NUM: isinstance(value, (int, float)) and not isinstance(value, bool)
-                  and math.isfinite(value),
-                  _STR: isinstance(value, str)}[want]
-            if not ok:
-                raise ReportError(f"{where}: {name} is {json.dumps(value)[:60]}, expected {want}")
-
-    check(info, RUN_JSON_SPEC, "")
-    ft = info.get("first_trip")
-    if ft is not None and not isinstance(ft, dict):
-        raise ReportError(f"{where}: first_trip is {json.dumps(ft)[:60]}, expected an object or null")
-    if info.get("run_dir") is not None and not isinstance(info["run_dir"], str):
-        raise ReportError(f"{where}: run_dir is {json.dumps(info['run_dir'])[:60]}, expected a string")
-
-
 def _num(row: dict[str, str], key: str, where: Path, default: float | None = None) -> float | None:
     text = row.get(key, "")
     if text in ("", None):
@@ -201,27 +156,31 @@ def load_run(path: str | Path) -> RunData:
         if not (path / name).is_file():
             raise ReportError(f"{path / name}: missing (a run folder holds {', '.join(RUN_FILES)})")
     try:
-        info = json.loads((path / "run.json").read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise ReportError(f"{path / 'run.json'}: corrupt ({err})") from None
-    _check_run_json(info, path / "run.json")
+        info = read_run_json(path)
+    except RunFolderError as err:
+        raise ReportError(str(err)) from None
     try:
-        scenario = scenario_from_dict(tomllib.loads((path / "scenario.toml").read_text()), str(path / "scenario.toml"))
+        scenario = scenario_from_dict(tomllib.loads((path / SCENARIO_FILE).read_text()), str(path / SCENARIO_FILE))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
-        raise ReportError(f"{path / 'scenario.toml'}: corrupt ({err})") from None
+        raise ReportError(f"{path / SCENARIO_FILE}: corrupt ({err})") from None
     except ScenarioError as err:
         raise ReportError(str(err)) from None
-    rows, names = _csv(path / "episodes.csv", ("episode", "generation", "seed", "valid", "fitness", "max_d_deg",
-                                                "duration_s", "trace"))
+    try:
+        rows, names = read_episodes(path)
+    except RunFolderError as err:
+        raise ReportError(str(err)) from None
     for row in rows:  # every number the report prints or sums, checked once
         for key in ("episode", "generation", "seed"):
             if not re.fullmatch(r"-?\d+", row[key] or ""):
-                raise ReportError(f"{path / 'episodes.csv'}: {key} is {row[key]!r}, expected an integer")
+                raise ReportError(f"{path / EPISODES_FILE}: {key} is {row[key]!r}, expected an integer")
         for key in ("max_d_deg", "duration_s", *(f"{o}_s" for o in ORACLES), *FACT_COLUMNS):
-            _num(row, key, path / "episodes.csv")
+            _num(row, key, path / EPISODES_FILE)
         if row["trace"] and (PurePath(row["trace"]).is_absolute() or ".." in PurePath(row["trace"]).parts):
-            raise ReportError(f"{path / 'episodes.csv'}: trace {row['trace']!r} is not a path inside the run folder")
-    gens, _ = _csv(path / "generations.csv", ("generation", "episodes", "best_fitness"))
+            raise ReportError(f"{path / EPISODES_FILE}: trace {row['trace']!r} is not a path inside the run folder")
+    try:
+        gens = read_generations(path)
+    except RunFolderError as err:
+        raise ReportError(str(err)) from None
     run = RunData(path, info, scenario, rows, gens, has_facts=all(c in names for c in FACT_COLUMNS))
     by_rel: dict[str, Finding] = {}
     for rel in sorted({r["trace"] for r in rows if r["trace"]}):

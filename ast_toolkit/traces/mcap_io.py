@@ -39,7 +39,6 @@ import contextlib
 import hashlib
 import json
 import os
-import secrets
 import struct
 import tomllib
 import zlib
@@ -68,6 +67,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from mcap_protobuf.schema import build_file_descriptor_set
 
 import ast_toolkit
+from ast_toolkit.fileio import atomic_file, json_default
 from ast_toolkit.policy import Policy
 from ast_toolkit.scenario import Scenario, ScenarioError, scenario_from_dict
 from ast_toolkit.sim.episode import COLUMN_INDEX, COLUMNS, ORACLES, Episode, Event
@@ -187,15 +187,6 @@ class Trace:
 
 
 # -- writing ----------------------------------------------------------------------------------
-
-
-def json_default(value: Any) -> Any:
-    """``json.dumps`` hook: numpy arrays and scalars as plain lists and numbers (losslessly)."""
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON data: {value!r} ({type(value).__name__})")
 
 
 def data_sha256(data: np.ndarray) -> str:
@@ -374,25 +365,8 @@ def write_trace(
     }
     extra = {str(k): v if isinstance(v, str) else _to_json(v) for k, v in (extra_metadata or {}).items()}
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "wb") as out:
-            _write_mcap(out, data, episode.events, scenario.to_toml(), _to_json(spec), metadata, extra)
-            out.flush()
-            os.fsync(out.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    with contextlib.suppress(OSError):  # the rename's durability; not every file system allows it
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+    with atomic_file(path, sync_dir=True) as out:
+        _write_mcap(out, data, episode.events, scenario.to_toml(), _to_json(spec), metadata, extra)
     return path
 
 

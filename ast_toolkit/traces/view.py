@@ -30,10 +30,7 @@ Entity paths: ``/lanes/order/{com,mon}``, ``/lanes/integrator/{com,mon}``,
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import secrets
 import shutil
 import sys
 import uuid
@@ -43,6 +40,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from ast_toolkit.fileio import atomic_path
 from ast_toolkit.sim.episode import ORACLES
 from ast_toolkit.sim.fcc import Mode
 from ast_toolkit.traces.mcap_io import Trace, TraceError, event_text, read_metadata
@@ -265,19 +263,12 @@ def save_rrd(trace: Trace, out: str | Path) -> Path:
         The path written.
     """
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.{secrets.token_hex(4)}.tmp")
     rec = _recording(trace)
-    try:
+    with atomic_path(out) as tmp:
         rec.save(tmp, default_blueprint=trace_blueprint(trace))
         log_trace(trace, rec)
         rec.flush()
         rec.disconnect()
-        os.replace(tmp, out)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
     return out
 
 
