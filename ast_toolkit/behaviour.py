@@ -19,8 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ast_toolkit.runfolder import ORACLE_COLUMNS
 from ast_toolkit.scenario import Scenario
-from ast_toolkit.sim.episode import ORACLES, Episode
+from ast_toolkit.sim.episode import Episode
 
 DESCRIPTORS = ("t_max_d", "f_u", "sink", "gap")
 COVERAGE_BINS = 5
@@ -69,4 +70,4 @@ def covered_cells(rows: list[dict[str, str]]) -> set[tuple[int, ...]]:
 
 def failing_cells(rows: list[dict[str, str]]) -> set[tuple[int, ...]]:
     """Coverage-grid cells of the valid episodes in which any failure oracle fired."""
-    return covered_cells([r for r in rows if any(r.get(f"{k}_s", "") != "" for k in ORACLES)])
+    return covered_cells([r for r in rows if any(r.get(k, "") != "" for k in ORACLE_COLUMNS)])

@@ -39,10 +39,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from ast_toolkit.behaviour import DESCRIPTORS
 from ast_toolkit.fileio import atomic_write_text
 from ast_toolkit.mechanism_facts import FACT_COLUMNS
-from ast_toolkit.sim.episode import ORACLES
 
 #: The run folder's layout version, written into run.json; readers refuse a newer one.
 SCHEMA_VERSION = 1
@@ -59,12 +57,18 @@ CANDIDATES_FILE = "candidates.jsonl"
 TIMING_FILE = "timing.json"
 TRACES_DIR = "traces"
 
-#: The columns of episodes.csv, in order.
+#: episodes.csv: the time of each oracle's first firing (``<oracle>_s``, the oracles of
+#: ``ast_toolkit.sim.episode.ORACLES``, in their order), empty when it did not fire.
+ORACLE_COLUMNS = ("monitor_trip_s", "hard_landing_s", "tail_strike_s", "bounce_s", "loss_of_control_s", "sim_fault_s")
+#: episodes.csv: the behaviour descriptors (``ast_toolkit.behaviour.DESCRIPTORS``), empty when invalid.
+DESCRIPTOR_COLUMNS = ("t_max_d", "f_u", "sink", "gap")
+#: The columns of episodes.csv, in order. Written here, not derived from the simulator's names,
+#: so that a change to them is a change to the schema (tests/test_runfolder.py checks they agree).
 EPISODE_COLUMNS = (
     ("episode", "generation", "seed", "fitness", "valid", "error", "return", "max_d_deg", "sustained_d_deg",
      "max_d_time_s", "duration_s", "end_reason", "touchdown_sink_fps", "bounces")
-    + tuple(f"{o}_s" for o in ORACLES)
-    + DESCRIPTORS
+    + ORACLE_COLUMNS
+    + DESCRIPTOR_COLUMNS
     + ("trace", "invalid_reason", "invalid_frame")
     + FACT_COLUMNS  # the facts the mechanism rules read at a trip (ast_toolkit.mechanism_facts)
 )

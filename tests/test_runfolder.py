@@ -28,8 +28,8 @@ PACKAGE = Path(ast_toolkit.__file__).parent
 
 def _fresh_modules(module: str) -> list[str]:
     code = (f"import sys, {module}; print(sorted(m for m in sys.modules if m.split('.')[0] == 'jsbsim' or "
-            "m.startswith(('ast_toolkit.campaign', 'ast_toolkit.evaluate', 'ast_toolkit.agents', 'ast_toolkit.sim.core',"
-            " 'ast_toolkit.traces'))))")
+            "m.startswith(('ast_toolkit.campaign', 'ast_toolkit.evaluate', 'ast_toolkit.agents', 'ast_toolkit.sim',"
+            " 'ast_toolkit.traces', 'ast_toolkit.behaviour'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.replace("'", '"'))
 
@@ -61,6 +61,14 @@ def test_no_module_reaches_into_the_campaign_for_the_run_folder():
     for name in ("compare.py", "analysis/report.py", "cli.py"):
         imported = _imports(PACKAGE / name)
         assert "ast_toolkit.campaign._read_csv" not in imported and "ast_toolkit.candidates" not in imported, name
+
+
+def test_the_schema_names_the_oracles_and_descriptors_of_the_simulator():
+    from ast_toolkit.behaviour import DESCRIPTORS
+    from ast_toolkit.sim.episode import ORACLES
+
+    assert rf.ORACLE_COLUMNS == tuple(f"{o}_s" for o in ORACLES)
+    assert rf.DESCRIPTOR_COLUMNS == DESCRIPTORS
 
 
 def test_tables_round_trip_with_their_columns(tmp_path):

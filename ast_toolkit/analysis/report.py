@@ -60,6 +60,7 @@ from ast_toolkit.fileio import atomic_write_bytes, atomic_write_text  # noqa: E4
 from ast_toolkit.mechanism_facts import FACT_COLUMNS  # noqa: E402
 from ast_toolkit.runfolder import (  # noqa: E402
     EPISODES_FILE,
+    ORACLE_COLUMNS,
     RUN_FILES,
     SCENARIO_FILE,
     RunFolderError,
@@ -173,7 +174,7 @@ def load_run(path: str | Path) -> RunData:
         for key in ("episode", "generation", "seed"):
             if not re.fullmatch(r"-?\d+", row[key] or ""):
                 raise ReportError(f"{path / EPISODES_FILE}: {key} is {row[key]!r}, expected an integer")
-        for key in ("max_d_deg", "duration_s", *(f"{o}_s" for o in ORACLES), *FACT_COLUMNS):
+        for key in ("max_d_deg", "duration_s", *ORACLE_COLUMNS, *FACT_COLUMNS):
             _num(row, key, path / EPISODES_FILE)
         if row["trace"] and (PurePath(row["trace"]).is_absolute() or ".." in PurePath(row["trace"]).parts):
             raise ReportError(f"{path / EPISODES_FILE}: trace {row['trace']!r} is not a path inside the run folder")
