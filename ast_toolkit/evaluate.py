@@ -2,14 +2,17 @@
 
 :class:`ProcessEvaluator` runs them in worker processes, each holding one simulator created once
 (at the worker's start) and reused; :class:`SerialEvaluator` runs them in this process. Both are
-behind the same interface (:class:`Evaluator`), and so is the Ray backend, across machines
-(:class:`ast_toolkit.evaluate_ray.RayEvaluator`, an optional extra, imported only when asked for). Every task carries its own episode seed and policy spec, so outcomes do not depend
-on the number of workers or the order in which they finish.
+behind the same interface (:class:`ast_toolkit.tasks.Evaluator`), and so is the Ray backend,
+across machines (:class:`ast_toolkit.evaluate_ray.RayEvaluator`, an optional extra, imported by
+:func:`make_evaluator` only when asked for; it imports :mod:`ast_toolkit.tasks`, never this module).
+Every task carries its own episode seed and policy spec, so outcomes do not depend on the number of
+workers or the order in which they finish.
 
 Faults never lose a task and never end a campaign: a rollout that raises is tried again once and
 then recorded as an invalid outcome with its error; a worker process that dies is replaced and the
 one task it was flying is flown again (at most ``max_attempts`` times, then recorded invalid); the
-tasks of the other workers are not touched.
+tasks of the other workers are not touched. Every backend decides "fly again or record invalid"
+with the same policy (:class:`ast_toolkit.tasks.Retries`).
 """
 
 from __future__ import annotations
