@@ -157,12 +157,15 @@ def test_the_contract_imports_nothing_of_the_package_and_only_the_standard_libra
     assert roots - {"numpy"} <= set(sys.stdlib_module_names), roots
 
 
-def test_the_policies_depend_on_the_contract_only():
+def test_the_policies_depend_on_the_contract_and_the_file_codec_only():
+    # fileio (atomic writes, the one numpy-to-JSON codec) is a leaf like the contract: it imports
+    # nothing of the package, so the policies stay at the bottom with it.
     graph = import_graph()
+    assert graph["ast_toolkit.fileio"] == set()
     policies = {m for m in graph if m == "ast_toolkit.policies" or m.startswith("ast_toolkit.policies.")}
     assert policies == {"ast_toolkit.policies", *(f"ast_toolkit.policies.{m}" for m in ("attacks", "base", "nominal", "params"))}
     for m in sorted(policies):
-        assert graph[m] <= policies | {"ast_toolkit.contract"}, (m, graph[m] - policies)
+        assert graph[m] <= policies | {"ast_toolkit.contract", "ast_toolkit.fileio"}, (m, graph[m] - policies)
 
 
 def test_the_attackers_analysis_and_trace_reader_load_neither_jsbsim_nor_the_simulator():
