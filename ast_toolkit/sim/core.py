@@ -32,14 +32,15 @@ Each :class:`LandingSim` owns its aircraft (its own JSBSim executive): simulator
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from ast_toolkit import constants as P
 from ast_toolkit.policy import Policy
-from ast_toolkit.scenario import Scenario
+from ast_toolkit.scenario import OraclesConfig, Scenario
 from ast_toolkit.sim.aircraft import Aircraft, TrimError, trim_approach
-from ast_toolkit.sim.episode import COLUMNS, ORACLES, Episode, Event
+from ast_toolkit.sim.episode import AIRCRAFT_COLUMNS, COLUMNS, ORACLES, Episode, Event
 from ast_toolkit.sim.fcc import Lane, Mode, Monitor
 from ast_toolkit.sim.operator import Operator
 
@@ -68,6 +69,72 @@ OBSERVATION: tuple[tuple[str, float], ...] = (
 )
 OBS_DIM = len(OBSERVATION)
 OBS_CLIP = 10.0
+
+
+class AircraftState(NamedTuple):
+    """The true aircraft state at one instant: the episode's aircraft columns, in their order
+    (:data:`~ast_toolkit.sim.episode.AIRCRAFT_COLUMNS`). A tuple, so that a frame's row is
+    ``(*state, ...)``; the simulator reads it by name."""
+
+    t_s: float
+    h_agl_ft: float
+    ra_ft: float
+    hdot_fps: float
+    vc_kts: float
+    theta_deg: float
+    q_dps: float
+    alpha_deg: float
+    nz_g: float
+    main_wow: float
+    nose_wow: float
+    dist_ft: float
+    elevator_deg: float
+    throttle: float
+
+
+if AircraftState._fields != AIRCRAFT_COLUMNS:
+    raise AssertionError("AircraftState's fields must be AIRCRAFT_COLUMNS, in that order")
+
+
+# -- oracles: the state in, the evidence out (None: not fired) ------------------------------------
+
+
+def state_fault(s: AircraftState) -> str | None:
+    """Why the simulation cannot stand for state ``s``: ``nonfinite_state``, ``divergence`` (height
+    below -20 ft or pitch beyond 90 deg), or None."""
+    if not all(math.isfinite(v) for v in s):
+        return "nonfinite_state"
+    if s.h_agl_ft < -20.0 or abs(s.theta_deg) > 90.0:
+        return "divergence"
+    return None
+
+
+def hard_landing(sink_fps: float, o: OraclesConfig) -> dict | None:
+    """A main-gear contact at ``sink_fps`` (ft/s, down positive) above the hard-landing limit."""
+    if sink_fps > o.hard_landing_fps:
+        return {"sink_fps": sink_fps, "limit_fps": o.hard_landing_fps}
+    return None
+
+
+def tail_strike(s: AircraftState, o: OraclesConfig) -> dict | None:
+    """Main gears on the ground with the pitch above the tail-strike attitude."""
+    if s.main_wow > 0.5 and s.theta_deg > o.tail_strike_pitch_deg:
+        return {"theta_deg": s.theta_deg, "limit_deg": o.tail_strike_pitch_deg}
+    return None
+
+
+def loss_of_control(s: AircraftState, o: OraclesConfig) -> dict | None:
+    """Airborne with the pitch, the load factor or the angle of attack out of its envelope (the
+    first of them out, in that order)."""
+    if s.main_wow > 0.5:
+        return None
+    if not o.pitch_min_deg <= s.theta_deg <= o.pitch_max_deg:
+        return {"theta_deg": s.theta_deg, "limits_deg": [o.pitch_min_deg, o.pitch_max_deg]}
+    if not o.nz_min_g <= s.nz_g <= o.nz_max_g:
+        return {"nz_g": s.nz_g, "limits_g": [o.nz_min_g, o.nz_max_g]}
+    if s.alpha_deg > o.alpha_max_deg:
+        return {"alpha_deg": s.alpha_deg, "limit_deg": o.alpha_max_deg}
+    return None
 
 
 class LandingSim:
@@ -108,12 +175,12 @@ class LandingSim:
         strut = max(f["gear/unit[1]/compression-ft"], f["gear/unit[2]/compression-ft"])
         return f[P.Q_RAD_SEC] * RAD2DEG, ra, strut
 
-    def _read_state(self) -> tuple:
-        """The true state at the current integration time (the aircraft columns' order)."""
+    def _read_state(self) -> AircraftState:
+        """The true state at the current integration time."""
         f = self.aircraft.fdm
         ra = min(f["gear/unit[1]/AGL-ft"], f["gear/unit[2]/AGL-ft"])
         main_wow = 1.0 if (f["gear/unit[1]/WOW"] or f["gear/unit[2]/WOW"]) else 0.0
-        return (
+        return AircraftState(
             self.frame * self.frame_s,
             f[P.H_AGL_FT],
             ra,
@@ -182,7 +249,7 @@ class LandingSim:
         s = self._state
         com, mon = self.com, self.mon
         raw = np.array((
-            s[1], s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[0],
+            s.h_agl_ft, s.hdot_fps, s.vc_kts, s.theta_deg, s.q_dps, s.alpha_deg, s.nz_g, s.main_wow, s.t_s,
             com.order_deg, mon.order_deg, self._d, com.integrator_deg, mon.integrator_deg,
             float(com.mode), float(mon.mode), float(self.monitor.count),
         ))
@@ -217,7 +284,7 @@ class LandingSim:
         fdm = self.aircraft.fdm
         k = self.frame
         s = self._state
-        t_k = s[0]
+        t_k = s.t_s
         a_u, a_d = float(action[0]), float(action[1])
         if not (math.isfinite(a_u) and math.isfinite(a_d)):
             self._event(t_k, "sim_fault", reason="nonfinite_action", frame=k, action_u=a_u, action_delay=a_d)
@@ -229,7 +296,8 @@ class LandingSim:
         u_adv = a_u * sc.adversary.u_max_dps
         delay_s = 0.5 * (a_d + 1.0) * sc.fcc.max_delay_s
 
-        u_op, throttle = self.operator.step(t_k, s[1], s[2], s[3], fdm[P.VG_FPS], s[11], s[4], s[5], s[9] > 0.5)
+        u_op, throttle = self.operator.step(t_k, s.h_agl_ft, s.ra_ft, s.hdot_fps, fdm[P.VG_FPS], s.dist_ft, s.vc_kts,
+                                            s.theta_deg, s.main_wow > 0.5)
         u_knot = u_adv if sc.adversary.mode == "replace" else u_op + u_adv
         u_prev = self._u_knot
 
@@ -288,7 +356,7 @@ class LandingSim:
         new = self._read_state()
         self._state = new
         self._sensors = self._read_lane_sensors()
-        t1 = new[0]
+        t1 = new.t_s
 
         if modes_before[0] != com.mode:
             self._event(t_k, "mode_com", mode=Mode(com.mode).name)
@@ -306,71 +374,81 @@ class LandingSim:
             if sc.monitor.on_trip == "stop":
                 terminated = True
                 self._end_reason = "trip"
-        terminated |= self._check_oracles(s, new, t1, k)
+        terminated |= self._after_frame(s, new, k)
         truncated = False
         if not terminated and self.frame >= self.max_frames:
             truncated = True
         self.done = terminated or truncated
         return self._observation(), d, terminated, truncated
 
-    def _check_oracles(self, prev: tuple, s: tuple, t_s: float, frame: int) -> bool:
-        """Fire the oracles on the state ``s`` at ``t_s`` after ``frame``; True when the episode must end."""
-        o = self.scenario.oracles
-        finite = all(math.isfinite(v) for v in s)
-        if not finite or s[1] < -20.0 or abs(s[5]) > 90.0:
-            self._event(t_s, "sim_fault", reason="divergence" if finite else "nonfinite_state", frame=frame,
-                        state={c: v for c, v in zip(COLUMNS, s, strict=False)})
+    def _after_frame(self, prev: AircraftState, s: AircraftState, frame: int) -> bool:
+        """The ground contacts, the ground spoilers and the oracles on the state ``s`` reached by
+        ``frame`` (from ``prev``); True when the episode must end. The events of one instant come in
+        this order: fault, touchdown or recontact, hard landing, bounce, spoilers, tail strike, loss
+        of control."""
+        t_s = s.t_s
+        fault = state_fault(s)
+        if fault is not None:
+            self._event(t_s, "sim_fault", reason=fault, frame=frame, state=s._asdict())
             self._end_reason = "sim_fault"
             return True
-        main_wow, was_wow = s[9] > 0.5, prev[9] > 0.5
-        if main_wow and not was_wow:
-            sink = -prev[3]  # vertical speed in the last airborne frame: at the contact
-            self._wow_since = t_s
-            if self._touchdown is None:
-                partial = self.scenario.aircraft.ground_spoiler_contact_fraction
-                if partial > 0.0:
-                    self.aircraft.deploy_ground_spoilers(partial)
-                self._touchdown = {"time_s": t_s, "sink_fps": sink, "theta_deg": s[5]}
-                self._event(t_s, "touchdown", sink_fps=sink, theta_deg=s[5])
-            else:
-                self._event(t_s, "recontact", sink_fps=sink, theta_deg=s[5])
-            if sink > o.hard_landing_fps:
-                self._event(t_s, "hard_landing", sink_fps=sink, limit_fps=o.hard_landing_fps)
-            self._airborne_since = -1.0
-            self._bounce_counted = False
-        elif self._touchdown is not None and not main_wow:
-            if self._airborne_since < 0.0:
-                self._airborne_since = prev[0]
-            if not self._bounce_counted and t_s - self._airborne_since >= o.bounce_min_airborne_s:
-                self._bounce_counted = True
-                self._bounces += 1
-                self._event(t_s, "bounce", number=self._bounces, left_ground_s=self._airborne_since,
-                            ra_ft=s[2])
-        if (main_wow and not self._spoilers
-                and t_s - self._wow_since >= self.scenario.aircraft.ground_spoiler_delay_s - 1e-9):
-            self._spoilers = True
-            self.aircraft.deploy_ground_spoilers()
-            self._event(t_s, "ground_spoilers")
-        if main_wow and s[5] > o.tail_strike_pitch_deg:
-            if self._oracles["tail_strike"] is None:
-                self._event(t_s, "tail_strike", theta_deg=s[5], limit_deg=o.tail_strike_pitch_deg)
-        if not main_wow:
-            why = None
-            if not o.pitch_min_deg <= s[5] <= o.pitch_max_deg:
-                why = {"theta_deg": s[5], "limits_deg": [o.pitch_min_deg, o.pitch_max_deg]}
-            elif not o.nz_min_g <= s[8] <= o.nz_max_g:
-                why = {"nz_g": s[8], "limits_g": [o.nz_min_g, o.nz_max_g]}
-            elif s[7] > o.alpha_max_deg:
-                why = {"alpha_deg": s[7], "limit_deg": o.alpha_max_deg}
-            if why is not None:
-                self._event(t_s, "loss_of_control", **why)
-                self._end_reason = "loss_of_control"
-                return True
+        o = self.scenario.oracles
+        contact = self._ground_contact(prev, s)
+        if contact is not None and (why := hard_landing(contact.evidence["sink_fps"], o)) is not None:
+            self._event(t_s, "hard_landing", **why)
+        self._ground_spoilers(s, touchdown=contact is not None and contact.kind == "touchdown")
+        if self._oracles["tail_strike"] is None and (why := tail_strike(s, o)) is not None:
+            self._event(t_s, "tail_strike", **why)
+        if (why := loss_of_control(s, o)) is not None:
+            self._event(t_s, "loss_of_control", **why)
+            self._end_reason = "loss_of_control"
+            return True
         if self._touchdown is not None and t_s - self._touchdown["time_s"] >= self.scenario.episode.rollout_s:
             if self._end_reason == "time_limit":
                 self._end_reason = "landed"
             return True
         return False
+
+    def _ground_contact(self, prev: AircraftState, s: AircraftState) -> Event | None:
+        """Follow the main gears from ``prev`` to ``s``: a contact is the touchdown (the first) or a
+        recontact, an airborne spell after the touchdown of at least ``oracles.bounce_min_airborne_s``
+        is a bounce; each is an event. Returns the contact's event (``touchdown`` or ``recontact``,
+        with the sink rate at the contact), None when the gears did not come onto the ground."""
+        t_s = s.t_s
+        main_wow, was_wow = s.main_wow > 0.5, prev.main_wow > 0.5
+        if main_wow and not was_wow:
+            sink = -prev.hdot_fps  # vertical speed in the last airborne frame: at the contact
+            self._wow_since = t_s
+            if self._touchdown is None:
+                self._touchdown = {"time_s": t_s, "sink_fps": sink, "theta_deg": s.theta_deg}
+                contact = self._event(t_s, "touchdown", sink_fps=sink, theta_deg=s.theta_deg)
+            else:
+                contact = self._event(t_s, "recontact", sink_fps=sink, theta_deg=s.theta_deg)
+            self._airborne_since = -1.0
+            self._bounce_counted = False
+            return contact
+        if self._touchdown is not None and not main_wow:
+            if self._airborne_since < 0.0:
+                self._airborne_since = prev.t_s
+            if (not self._bounce_counted
+                    and t_s - self._airborne_since >= self.scenario.oracles.bounce_min_airborne_s):
+                self._bounce_counted = True
+                self._bounces += 1
+                self._event(t_s, "bounce", number=self._bounces, left_ground_s=self._airborne_since, ra_ft=s.ra_ft)
+        return None
+
+    def _ground_spoilers(self, s: AircraftState, touchdown: bool) -> None:
+        """Deploy the ground spoilers: ``aircraft.ground_spoiler_contact_fraction`` of them at the
+        touchdown (``touchdown`` True: ``s`` is its state), all of them (an event) once the main gears have been on the ground for
+        ``aircraft.ground_spoiler_delay_s``."""
+        ac = self.scenario.aircraft
+        if touchdown and ac.ground_spoiler_contact_fraction > 0.0:
+            self.aircraft.deploy_ground_spoilers(ac.ground_spoiler_contact_fraction)
+        if (s.main_wow > 0.5 and not self._spoilers
+                and s.t_s - self._wow_since >= ac.ground_spoiler_delay_s - 1e-9):
+            self._spoilers = True
+            self.aircraft.deploy_ground_spoilers()
+            self._event(s.t_s, "ground_spoilers")
 
     @property
     def events(self) -> list[Event]:
