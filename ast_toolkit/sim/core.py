@@ -356,7 +356,6 @@ class LandingSim:
         new = self._read_state()
         self._state = new
         self._sensors = self._read_lane_sensors()
-        t1 = new.t_s
 
         if modes_before[0] != com.mode:
             self._event(t_k, "mode_com", mode=Mode(com.mode).name)
