@@ -37,6 +37,14 @@ from torch import nn
 
 from ast_toolkit.agents.base import Candidate, Result, register
 from ast_toolkit.agents.es import ES, ESConfig, zscore
+from ast_toolkit.agents.torch_codec import (
+    adam_state,
+    generator_state,
+    load_adam_state,
+    load_generator_state,
+    load_module_state,
+    module_state,
+)
 from ast_toolkit.sim.core import OBS_DIM
 
 ACTION_DIM = 2
@@ -162,28 +170,15 @@ class CuriosityES(ES):
                         "curiosity/corr_extrinsic": corr}
 
     def _state(self) -> dict:
-        opt = self.opt.state_dict()
         return {
             "theta": self.theta,
-            "icm": {k: v.tolist() for k, v in self.icm.state_dict().items()},
-            "adam": {
-                "step": {str(i): float(st["step"]) for i, st in opt["state"].items()},
-                "exp_avg": {str(i): st["exp_avg"].tolist() for i, st in opt["state"].items()},
-                "exp_avg_sq": {str(i): st["exp_avg_sq"].tolist() for i, st in opt["state"].items()},
-            },
-            "torch_gen": self.torch_gen.get_state().tolist(),
+            "icm": module_state(self.icm),
+            "adam": adam_state(self.opt),
+            "torch_gen": generator_state(self.torch_gen),
         }
 
     def _load(self, state: dict) -> None:
         self.theta = np.asarray(state["theta"], dtype=np.float64)
-        self.icm.load_state_dict({k: torch.tensor(v, dtype=torch.float64) for k, v in state["icm"].items()})
-        opt = self.opt.state_dict()
-        adam = state["adam"]
-        opt["state"] = {
-            int(i): {"step": torch.tensor(adam["step"][i]),
-                     "exp_avg": torch.tensor(adam["exp_avg"][i], dtype=torch.float64),
-                     "exp_avg_sq": torch.tensor(adam["exp_avg_sq"][i], dtype=torch.float64)}
-            for i in adam["step"]
-        }
-        self.opt.load_state_dict(opt)
-        self.torch_gen.set_state(torch.tensor(state["torch_gen"], dtype=torch.uint8))
+        load_module_state(self.icm, state["icm"])
+        load_adam_state(self.opt, state["adam"])
+        load_generator_state(self.torch_gen, state["torch_gen"])

@@ -88,11 +88,15 @@ from ast_toolkit.agents.sac import (
     Batch,
     ReplayBuffer,
     SACAgentConfig,
-    adam_state,
     episode_transitions,
+)
+from ast_toolkit.agents.torch_codec import (
+    adam_state,
+    generator_state,
     load_adam_state,
+    load_generator_state,
     load_module_state,
-    load_tensor_state,
+    load_tensor,
     module_state,
     tensor_state,
 )
@@ -555,7 +559,7 @@ class Leads(SAC):
         return r, {key: float(np.mean(v)) for key, v in terms.items()}
 
     def _state(self) -> dict[str, Any]:
-        return {**super()._state(), "sr": self.sr.state(), "sr_gen": self.sr_gen.get_state().tolist(),
+        return {**super()._state(), "sr": self.sr.state(), "sr_gen": generator_state(self.sr_gen),
                 "sr_rng": self.sr_rng.bit_generator.state, "sr_buffer": self.sr_buffer.state(),
                 "sr_trained": self.sr_trained, "start": self.start, "targets": self.targets,
                 "history": [{"psi": module_state(psi), "anchor": tensor_state(anchor)}
@@ -564,7 +568,7 @@ class Leads(SAC):
     def _load(self, state: dict[str, Any]) -> None:
         super()._load(state)
         self.sr.load(state["sr"])
-        self.sr_gen.set_state(torch.tensor(state["sr_gen"], dtype=torch.uint8))
+        load_generator_state(self.sr_gen, state["sr_gen"])
         self.sr_rng.bit_generator.state = state["sr_rng"]
         self.sr_buffer.load(state["sr_buffer"])
         self.sr_trained = bool(state["sr_trained"])
@@ -574,5 +578,5 @@ class Leads(SAC):
         for h in state["history"]:
             psi = copy.deepcopy(self.sr.model.psi)
             load_module_state(psi, h["psi"])
-            self.history.append((psi, load_tensor_state(h["anchor"])))
+            self.history.append((psi, load_tensor(h["anchor"])))
         self._anchors = None

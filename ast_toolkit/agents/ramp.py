@@ -44,14 +44,12 @@ from pydantic import Field
 from torch import nn
 
 from ast_toolkit.agents.base import Candidate, Result, register
-from ast_toolkit.agents.sac import (
-    SAC,
-    Batch,
-    SACAgentConfig,
-    _b64,
-    _unb64,
+from ast_toolkit.agents.sac import SAC, Batch, SACAgentConfig
+from ast_toolkit.agents.torch_codec import (
     adam_state,
+    array_state,
     load_adam_state,
+    load_array,
     load_module_state,
     module_state,
 )
@@ -79,11 +77,11 @@ class StateSet:
         return self.states[rng.integers(0, self.size, size=n)]
 
     def state(self) -> dict[str, Any]:
-        return {"size": self.size, "states": _b64(self.states[: self.size])}
+        return {"size": self.size, "states": array_state(self.states[: self.size])}
 
     def load(self, state: dict[str, Any]) -> None:
         self.size = int(state["size"])
-        self.states[: self.size] = _unb64(state["states"]).reshape(self.size, self.states.shape[1])
+        self.states[: self.size] = load_array(state["states"]).reshape(self.size, self.states.shape[1])
 
 
 class MixtureBuffer(StateSet):

@@ -17,7 +17,7 @@ temperature), written in the CleanRL manner: one file, read top to bottom.
   (the ``gaussian_mlp`` policy of :mod:`ast_toolkit.agents.params`, flown with the episode's
   generator), and it learns from every frame the campaign tells it, reward d (deg).
 
-Checkpoints are JSON: tensors and the replay buffer as base64 float32 bytes with their shapes.
+Checkpoints are JSON: tensors and the replay buffer in the codec of :mod:`ast_toolkit.agents.torch_codec`.
 Everything random is drawn from generators the learner owns (a torch generator for the actor's
 noise, a numpy generator for the minibatches), so an attacker resumed from its JSON checkpoint
 takes exactly the steps an uninterrupted one takes.
@@ -28,7 +28,6 @@ Invalid episodes (``Result.valid`` False) never enter the replay buffer; their p
 
 from __future__ import annotations
 
-import base64
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -37,41 +36,52 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 import torch.nn.functional as F
-from pydantic import Field
+from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 
 from ast_toolkit.agents.base import Agent, AgentConfig, AgentError, Candidate, Result, register
 from ast_toolkit.agents.params import LOG_STD_MAX, LOG_STD_MIN, gaussian_mlp_size
+from ast_toolkit.agents.torch_codec import (
+    adam_state,
+    array_state,
+    generator_state,
+    load_adam_state,
+    load_array,
+    load_generator_state,
+    load_module_state,
+    module_state,
+)
 from ast_toolkit.sim.core import OBS_DIM
 
 ACTION_DIM = 2
 
 
-@dataclass
-class SACConfig:
-    """Hyper-parameters of the SAC learner (CleanRL's defaults unless said otherwise)."""
+class SACConfig(BaseModel):
+    """Hyper-parameters of the SAC learner (CleanRL's defaults), written once: the attacker ``sac``
+    takes them as its own (:class:`SACAgentConfig`); the actor's width is the learner's argument
+    (the attacker's is campaign.hidden)."""
 
-    gamma: float = 0.99
-    """discount factor, per step"""
-    tau: float = 0.005
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    gamma: float = Field(0.99, ge=0.0, lt=1.0)
+    """discount per step (the attacker's step is a frame: 0.99 at 100 Hz is a horizon of about 1 s)"""
+    tau: float = Field(0.005, gt=0.0, le=1.0)
     """target smoothing coefficient (Polyak)"""
-    batch_size: int = 256
+    batch_size: int = Field(256, ge=1, le=65_536)
     """minibatch size of an update"""
-    policy_lr: float = 3e-4
-    """Adam learning rate of the actor (and of the temperature)"""
-    q_lr: float = 1e-3
+    policy_lr: float = Field(3e-4, ge=0.0)
+    """Adam learning rate of the actor and of the temperature"""
+    q_lr: float = Field(1e-3, ge=0.0)
     """Adam learning rate of the twin Q networks"""
-    policy_frequency: int = 2
+    policy_frequency: int = Field(2, ge=1, le=100)
     """the actor and the temperature are updated every policy_frequency updates (that many times, delayed)"""
-    target_network_frequency: int = 1
+    target_network_frequency: int = Field(1, ge=1, le=100)
     """the targets are moved towards the Q networks every target_network_frequency updates"""
-    alpha: float = 0.2
+    alpha: float = Field(0.2, gt=0.0)
     """entropy temperature (its initial value when autotune)"""
     autotune: bool = True
-    """tune the temperature towards the target entropy -dim(A)"""
-    actor_hidden: int = 256
-    """units of each of the actor's two hidden layers"""
-    critic_hidden: int = 256
+    """tune the temperature towards the target entropy -dim(A) (the attacker's: -2)"""
+    critic_hidden: int = Field(256, ge=1, le=1024)
     """units of each of the Q networks' two hidden layers"""
 
 
@@ -172,7 +182,8 @@ class ReplayBuffer:
     def state(self) -> dict[str, Any]:
         """JSON data: the filled part, base64 float32 (exact and four times smaller than lists)."""
         return {"capacity": self.capacity, "pos": self.pos, "size": self.size,
-                **{k: _b64(getattr(self, k)[: self.size]) for k in ("obs", "actions", "rewards", "next_obs", "dones")}}
+                **{k: array_state(getattr(self, k)[: self.size])
+                   for k in ("obs", "actions", "rewards", "next_obs", "dones")}}
 
     def load(self, state: dict[str, Any]) -> None:
         if int(state["capacity"]) != self.capacity:
@@ -180,47 +191,7 @@ class ReplayBuffer:
         self.pos, self.size = int(state["pos"]), int(state["size"])
         for k in ("obs", "actions", "rewards", "next_obs", "dones"):
             arr = getattr(self, k)
-            arr[: self.size] = _unb64(state[k]).reshape((self.size, *arr.shape[1:]))
-
-
-def _b64(arr: np.ndarray) -> str:
-    return base64.b64encode(np.ascontiguousarray(arr, dtype="<f4").tobytes()).decode("ascii")
-
-
-def _unb64(text: str) -> np.ndarray:
-    return np.frombuffer(base64.b64decode(text), dtype="<f4").copy()
-
-
-def tensor_state(t: torch.Tensor) -> dict[str, Any]:
-    """A float32 tensor as JSON data: its shape and its bytes in base64 (exact)."""
-    return {"shape": list(t.shape), "data": _b64(t.detach().numpy())}
-
-
-def load_tensor_state(state: dict[str, Any]) -> torch.Tensor:
-    return torch.from_numpy(_unb64(state["data"]).reshape(state["shape"]))
-
-
-def module_state(module: nn.Module) -> dict[str, dict]:
-    """A module's weights as JSON data (:func:`tensor_state` per entry)."""
-    return {k: tensor_state(v) for k, v in module.state_dict().items()}
-
-
-def load_module_state(module: nn.Module, state: dict[str, dict]) -> None:
-    module.load_state_dict({k: load_tensor_state(v) for k, v in state.items()})
-
-
-def adam_state(opt: torch.optim.Adam) -> dict[str, Any]:
-    """An Adam optimiser's moments and step counts as JSON data."""
-    st = opt.state_dict()["state"]
-    return {str(i): {"step": float(s["step"]), "exp_avg": tensor_state(s["exp_avg"]),
-                     "exp_avg_sq": tensor_state(s["exp_avg_sq"])} for i, s in st.items()}
-
-
-def load_adam_state(opt: torch.optim.Adam, state: dict[str, Any]) -> None:
-    sd = opt.state_dict()
-    sd["state"] = {int(i): {"step": torch.tensor(s["step"]), "exp_avg": load_tensor_state(s["exp_avg"]),
-                            "exp_avg_sq": load_tensor_state(s["exp_avg_sq"])} for i, s in state.items()}
-    opt.load_state_dict(sd)
+            arr[: self.size] = load_array(state[k]).reshape((self.size, *arr.shape[1:]))
 
 
 class SACLearner:
@@ -230,13 +201,14 @@ class SACLearner:
         obs_dim, act_dim: sizes of a state and an action (actions live in [-1, 1]^act_dim).
         config: the hyper-parameters.
         seed: seeds the networks' initial weights and the learner's torch generator.
+        actor_hidden: units of each of the actor's two hidden layers.
     """
 
-    def __init__(self, obs_dim: int, act_dim: int, config: SACConfig, seed: int):
+    def __init__(self, obs_dim: int, act_dim: int, config: SACConfig, seed: int, actor_hidden: int = 256):
         self.config = c = config
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            self.actor = Actor(obs_dim, act_dim, c.actor_hidden)
+            self.actor = Actor(obs_dim, act_dim, actor_hidden)
             self.qf1 = SoftQNetwork(obs_dim, act_dim, c.critic_hidden)
             self.qf2 = SoftQNetwork(obs_dim, act_dim, c.critic_hidden)
         self.qf1_target = SoftQNetwork(obs_dim, act_dim, c.critic_hidden)
@@ -314,7 +286,7 @@ class SACLearner:
             **{k: module_state(getattr(self, k)) for k in ("actor", "qf1", "qf2", "qf1_target", "qf2_target")},
             **{k: adam_state(getattr(self, k)) for k in ("q_optimizer", "actor_optimizer", "a_optimizer")},
             "log_alpha": float(self.log_alpha.item()),
-            "gen": self.gen.get_state().tolist(),
+            "gen": generator_state(self.gen),
             "updates": self.updates,
         }
 
@@ -325,7 +297,7 @@ class SACLearner:
             load_adam_state(getattr(self, k), state[k])
         with torch.no_grad():
             self.log_alpha.fill_(float(state["log_alpha"]))
-        self.gen.set_state(torch.tensor(state["gen"], dtype=torch.uint8))
+        load_generator_state(self.gen, state["gen"])
         self.updates = int(state["updates"])
 
 
@@ -407,31 +379,15 @@ def train_gym(env_id: str = "Pendulum-v1", total_steps: int = 15_000, seed: int 
 # -- SAC as an attacker -------------------------------------------------------------------------
 
 
-class SACAgentConfig(AgentConfig):
-    """The attacker's hyper-parameters: the learner's (see :class:`SACConfig`) and the loop's."""
-
+class _Generations(AgentConfig):
     episodes_per_generation: int = Field(2, ge=1, le=256)
     """copies of the current actor flown per generation (each its own episode seed)"""
-    gamma: float = Field(0.99, ge=0.0, lt=1.0)
-    """discount per frame (0.99 at 100 Hz: a horizon of about 1 s)"""
-    tau: float = Field(0.005, gt=0.0, le=1.0)
-    """target smoothing coefficient (Polyak)"""
-    batch_size: int = Field(256, ge=1, le=65_536)
-    """minibatch size of an update"""
-    policy_lr: float = Field(3e-4, ge=0.0)
-    """Adam learning rate of the actor and of the temperature"""
-    q_lr: float = Field(1e-3, ge=0.0)
-    """Adam learning rate of the twin Q networks"""
-    policy_frequency: int = Field(2, ge=1, le=100)
-    """the actor is updated every policy_frequency updates"""
-    target_network_frequency: int = Field(1, ge=1, le=100)
-    """the targets move every target_network_frequency updates"""
-    alpha: float = Field(0.2, gt=0.0)
-    """entropy temperature (initial value when autotune)"""
-    autotune: bool = True
-    """tune the temperature towards the target entropy -2"""
-    critic_hidden: int = Field(256, ge=1, le=1024)
-    """units of each of the Q networks' two hidden layers (the actor's are campaign.hidden)"""
+
+
+class SACAgentConfig(SACConfig, _Generations):
+    """The attacker's hyper-parameters: episodes_per_generation, the learner's (:class:`SACConfig`,
+    the actor's width is campaign.hidden), then the loop's."""
+
     buffer_size: int = Field(50_000, ge=1, le=1_000_000)
     """replay capacity, transitions (kept in the JSON checkpoint, base64 float32)"""
     frame_stride: int = Field(1, ge=1, le=1000)
@@ -494,13 +450,9 @@ class SAC(Agent):
         # cores the machine that trains (or resumes) the attacker has.
         torch.set_num_threads(1)
         c = self.config
-        learner_cfg = SACConfig(gamma=c.gamma, tau=c.tau, batch_size=c.batch_size, policy_lr=c.policy_lr,
-                                q_lr=c.q_lr, policy_frequency=c.policy_frequency,
-                                target_network_frequency=c.target_network_frequency, alpha=c.alpha,
-                                autotune=c.autotune, actor_hidden=space.hidden, critic_hidden=c.critic_hidden)
         self.seed = seed = int(self.rng.integers(2**31 - 1))
         obs_dim = self._learner_obs_dim()
-        self.learner = SACLearner(obs_dim, ACTION_DIM, learner_cfg, seed)
+        self.learner = SACLearner(obs_dim, ACTION_DIM, c, seed, actor_hidden=space.hidden)  # c is a SACConfig
         self.buffer = ReplayBuffer(c.buffer_size, obs_dim, ACTION_DIM)
         self.sample_rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
         self.stored = 0

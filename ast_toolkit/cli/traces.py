@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.text import Text
 
-from ast_toolkit.cli.common import console, err_console, fail, load
+from ast_toolkit.cli.common import UsageError, console, err_console, fail, load
 
 
 def replay(
@@ -108,44 +108,19 @@ def trace_cmd(
     the policy the candidate's spec (candidates.jsonl; in older folders best.json or the episode's
     own trace). Exit code 1 if the flight differs from what episodes.csv recorded for it.
     """
-    import csv
-    import json
-
-    from ast_toolkit.candidates import find_candidate
     from ast_toolkit.policy import PolicySpecError, policy_from_spec
     from ast_toolkit.sim.core import rollout
-    from ast_toolkit.traces import TraceError, read_trace, write_trace
+    from ast_toolkit.traces import write_trace
 
     for name in ("scenario.toml", "episodes.csv"):
         if not (run_dir / name).is_file():
             fail(f"{run_dir}: not a run folder ({name} missing)")
     sc = load(run_dir / "scenario.toml")
     try:
-        with (run_dir / "episodes.csv").open(newline="") as f:
-            rows = {r.get("episode"): r for r in csv.DictReader(f)}
-    except (OSError, UnicodeDecodeError, csv.Error) as err:
-        fail(f"{run_dir / 'episodes.csv'}: cannot read ({err})")
-    row = rows.get(str(episode))
-    if row is None:
-        fail(f"{run_dir / 'episodes.csv'}: no episode {episode} (it holds {len(rows)} episodes)")
-    try:
-        seed = int(row["seed"])
-    except (KeyError, TypeError, ValueError):
-        fail(f"{run_dir / 'episodes.csv'}: episode {episode}: seed {row.get('seed')!r} is not an integer")
-    found = find_candidate(run_dir, episode)
-    if found is not None:
-        spec = found["policy"]
-    elif row.get("trace"):
-        try:
-            spec = read_trace(run_dir / row["trace"]).policy_spec
-        except TraceError as err:
-            fail(str(err))
-    else:
-        fail(f"{run_dir}: episode {episode}'s policy is not in the run folder (no candidates.jsonl entry: a folder "
-              "written before that file keeps only its best candidates in best.json and its traced episodes)")
-    if found is not None and int(found.get("seed", seed)) != seed:
-        fail(f"{run_dir}: episode {episode}: candidates.jsonl's seed {found.get('seed')} differs from episodes.csv's "
-              f"{seed}")
+        row, seed = _episode_row(run_dir, episode)
+        spec = _episode_spec(run_dir, episode, row, seed)
+    except UsageError as err:
+        fail(str(err))
     try:
         policy = policy_from_spec(spec)
     except PolicySpecError as err:
@@ -153,15 +128,10 @@ def trace_cmd(
     out = out or run_dir / "traces" / f"episode-{episode:07d}.mcap"
     if out.exists():
         fail(f"--out {out}: exists (the campaign's own trace of this episode?); name another file with --out")
-    attacker = ""
-    try:
-        attacker = str(json.loads((run_dir / "run.json").read_text()).get("agent", ""))
-    except (OSError, ValueError, AttributeError):
-        pass
     with console.status(f"re-flying episode {episode} (seed {seed}) ..."):
         ep = rollout(policy, sc, seed)
         try:
-            write_trace(out, ep, sc, spec, seed=seed, attacker=attacker,
+            write_trace(out, ep, sc, spec, seed=seed, attacker=_attacker_of(run_dir),
                         extra_metadata={"run": str(run_dir), "episode": episode})
         except OSError as err:
             fail(f"--out {out}: cannot write ({err.strerror or err}: {err.filename or out})")
@@ -173,3 +143,63 @@ def trace_cmd(
         err_console.print(f"warning: the re-flown episode differs from {run_dir / 'episodes.csv'}: max d "
                           f"{ep.max_d_deg!r} deg, recorded {recorded} deg")
         raise typer.Exit(1)
+
+
+def _episode_row(run_dir: Path, episode: int) -> tuple[dict[str, str], int]:
+    """The episode's row of the run folder's episodes.csv, and its seed.
+
+    Raises:
+        UsageError: episodes.csv cannot be read, has no such episode, or its seed is not an integer.
+    """
+    import csv
+
+    try:
+        with (run_dir / "episodes.csv").open(newline="") as f:
+            rows = {r.get("episode"): r for r in csv.DictReader(f)}
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        raise UsageError(f"{run_dir / 'episodes.csv'}: cannot read ({err})") from None
+    row = rows.get(str(episode))
+    if row is None:
+        raise UsageError(f"{run_dir / 'episodes.csv'}: no episode {episode} (it holds {len(rows)} episodes)")
+    try:
+        return row, int(row["seed"])
+    except (KeyError, TypeError, ValueError):
+        raise UsageError(f"{run_dir / 'episodes.csv'}: episode {episode}: seed {row.get('seed')!r} is not an "
+                         "integer") from None
+
+
+def _episode_spec(run_dir: Path, episode: int, row: dict[str, str], seed: int) -> dict:
+    """The policy spec the episode flew: its candidate's (candidates.jsonl), else its own trace's.
+
+    Raises:
+        UsageError: the run folder does not hold it, or candidates.jsonl's seed is not the row's.
+    """
+    from ast_toolkit.candidates import find_candidate
+    from ast_toolkit.traces import TraceError, read_trace
+
+    found = find_candidate(run_dir, episode)
+    if found is not None:
+        spec = found["policy"]
+    elif row.get("trace"):
+        try:
+            spec = read_trace(run_dir / row["trace"]).policy_spec
+        except TraceError as err:
+            raise UsageError(str(err)) from None
+    else:
+        raise UsageError(f"{run_dir}: episode {episode}'s policy is not in the run folder (no candidates.jsonl entry: "
+                         "a folder written before that file keeps only its best candidates in best.json and its traced "
+                         "episodes)")
+    if found is not None and int(found.get("seed", seed)) != seed:
+        raise UsageError(f"{run_dir}: episode {episode}: candidates.jsonl's seed {found.get('seed')} differs from "
+                         f"episodes.csv's {seed}")
+    return spec
+
+
+def _attacker_of(run_dir: Path) -> str:
+    """The attacker named in the run folder's run.json ("" when it cannot be read)."""
+    import json
+
+    try:
+        return str(json.loads((run_dir / "run.json").read_text()).get("agent", ""))
+    except (OSError, ValueError, AttributeError):
+        return ""
