@@ -58,7 +58,9 @@ def test_the_evaluators_import_one_way():
 
 
 def test_no_module_reaches_into_the_campaign_for_the_run_folder():
-    for name in ("compare.py", "analysis/report.py", "cli.py"):
+    names = ["compare.py", "analysis/report.py", *(f"cli/{p.name}" for p in sorted((PACKAGE / "cli").glob("*.py")))]
+    assert len(names) > 4
+    for name in names:
         imported = _imports(PACKAGE / name)
         assert "ast_toolkit.campaign._read_csv" not in imported and "ast_toolkit.candidates" not in imported, name
 
