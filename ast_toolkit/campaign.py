@@ -36,6 +36,7 @@ import numpy as np
 import ast_toolkit
 from ast_toolkit import runfolder as rf
 from ast_toolkit.agents.base import Agent, Result, make_agent
+from ast_toolkit.agents.torch_codec import OlderCheckpointError
 from ast_toolkit.behaviour import DESCRIPTORS, descriptors
 from ast_toolkit.contract import ORACLES
 from ast_toolkit.evaluate import make_evaluator
@@ -195,6 +196,8 @@ class Campaign:
                 camp._load_checkpoint(ckpt)
             except (CampaignError, RunFolderError):
                 raise
+            except OlderCheckpointError as err:  # a format this version no longer reads: say so plainly
+                raise CampaignError(f"{ckpt_path}: {err}") from None
             except (KeyError, TypeError, ValueError) as err:
                 raise CampaignError(f"{ckpt_path}: corrupt checkpoint ({err}); start the run again") from None
         else:

@@ -11,15 +11,26 @@ names from here.
   ``t_k + delay``), the lanes' modes, integrators and orders, and the discrepancy d. Traces and
   reports read these columns by name (:data:`COLUMNS`); nothing else about an episode is needed to
   draw it;
-* the oracle names (:data:`ORACLES`) and the :class:`Event` record.
+* the lane modes (:class:`Mode`, whose values the mode columns hold), the oracle names
+  (:data:`ORACLES`) and the :class:`Event` record.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import IntEnum
 from typing import Any
 
 import numpy as np
+
+
+class Mode(IntEnum):
+    """Lane modes (values are stored in episode records and traces)."""
+
+    FLIGHT = 0
+    FLARE = 1
+    GROUND = 2
+
 
 #: Observation entries: (name, scale); the observation is value / scale, clipped to +-OBS_CLIP.
 OBSERVATION: tuple[tuple[str, float], ...] = (

@@ -201,3 +201,12 @@ def test_the_policy_registry_is_full_from_the_base_module_alone_with_no_lazy_imp
                 if isinstance(stmt, ast.Assign) and [t.id for t in stmt.targets if isinstance(t, ast.Name)] == ["kind"]:
                     defined[stmt.value.value] = f"ast_toolkit.policies.{module}"
     assert len(defined) == 13 and json.loads(out.stdout) == defined
+
+
+def test_the_trace_package_imports_nothing_of_the_simulator():
+    # Traces are data: the simulator reads and writes them (sim/replay.py), never the other way.
+    graph = import_graph()
+    traces = [m for m in graph if m == "ast_toolkit.traces" or m.startswith("ast_toolkit.traces.")]
+    assert len(traces) >= 4
+    reach = {m: sorted(b for b in graph[m] if b == "ast_toolkit.sim" or b.startswith("ast_toolkit.sim.")) for m in traces}
+    assert all(not v for v in reach.values()), reach

@@ -80,3 +80,4 @@ def test_resume_of_a_checkpoint_written_by_the_old_codec_is_one_error_line(tmp_p
     result = CliRunner().invoke(app, ["run", "--resume", str(run_dir), "--budget", "6", "--backend", "serial"])
     assert result.exit_code == 2, result.output
     assert "written by an older version" in result.stderr and "Traceback" not in result.output
+    assert "corrupt" not in result.stderr  # an old format, said plainly

@@ -59,7 +59,7 @@ def bench_trace_cmd(
 ) -> None:
     """Size, write and read time of one episode's trace, against the time to fly that episode."""
     sc = load(scenario)
-    from ast_toolkit.traces.bench import bench_trace
+    from ast_toolkit.bench import bench_trace
 
     try:
         policy = build_attack(attack, [], sc.fcc.frame_s)

@@ -28,17 +28,9 @@ different instants can disagree on GROUND for many frames, and their integrators
 from __future__ import annotations
 
 import math
-from enum import IntEnum
 
+from ast_toolkit.contract import Mode
 from ast_toolkit.scenario import LaneParams, MonitorConfig
-
-
-class Mode(IntEnum):
-    """Lane modes (values are stored in episode records and traces)."""
-
-    FLIGHT = 0
-    FLARE = 1
-    GROUND = 2
 
 
 class Lane:

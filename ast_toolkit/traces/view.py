@@ -40,9 +40,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ast_toolkit.contract import ORACLES
+from ast_toolkit.contract import ORACLES, Mode
 from ast_toolkit.fileio import atomic_path
-from ast_toolkit.sim.fcc import Mode
 from ast_toolkit.traces.mcap_io import Trace, TraceError, event_text, read_metadata
 
 APPLICATION_ID = "ast_toolkit"
