@@ -159,19 +159,10 @@ class ProcessEvaluator:
         """
         while len(self._pool) < self.workers:
             self._pool.append(self._spawn())
-        results: dict[int, Outcome] = {}
-        retries = Retries(len(tasks), self.max_attempts)
-        queue = collections.deque(range(len(tasks)))
+        retries = Retries(len(tasks), self.max_attempts, on_done)
+        queue = retries.queue
         idle = collections.deque(self._pool)
         flying: dict[int, tuple[_Worker, int]] = {}  # id(worker) -> (worker, task position)
-
-        def finish(i: int, outcome: Outcome) -> None:
-            if not retries.final(i, outcome):
-                queue.append(i)
-            else:
-                results[i] = outcome
-                if on_done is not None:
-                    on_done(outcome)
 
         def replace(worker: _Worker) -> _Worker:
             worker.process.join(timeout=5)
@@ -208,7 +199,7 @@ class ProcessEvaluator:
                             elif kind == "done":
                                 del flying[id(worker)]
                                 idle.append(worker)
-                                finish(position, payload)
+                                retries.settle(position, payload)
                                 break
                     except (EOFError, OSError):
                         pass
@@ -216,11 +207,11 @@ class ProcessEvaluator:
                         del flying[id(worker)]
                         error = _death(worker.process)
                         idle.append(replace(worker))
-                        finish(i, Outcome(tasks[i].index, tasks[i].seed, None, error=error))
+                        retries.settle(i, Outcome(tasks[i].index, tasks[i].seed, None, error=error))
         except BaseException:
             self.kill()  # Ctrl-C, SIGTERM, a callback's error: the tasks in flight are dropped
             raise
-        return [results[i] for i in range(len(tasks))]
+        return retries.results()
 
     def kill(self) -> None:
         """Kill every worker at once (SIGKILL); the next :meth:`map` starts fresh ones."""

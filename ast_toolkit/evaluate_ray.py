@@ -187,20 +187,19 @@ class RayEvaluator:
         """
         if not self._actors:
             raise RuntimeError("RayEvaluator.map() after close()")
-        results: dict[int, Outcome] = {}
-        retries = Retries(len(tasks), self.max_attempts)
-        queue = collections.deque(range(len(tasks)))
-        idle = collections.deque(range(len(self._actors)))
-        running: dict[Any, tuple[int, int]] = {}  # object ref -> (actor slot, task position)
+        retries = Retries(len(tasks), self.max_attempts, on_done)
         try:
-            self._fly(tasks, on_done, results, retries, queue, idle, running)
+            self._fly(tasks, retries)
         except BaseException:
             self.close()  # Ctrl-C, SIGTERM: the actors go at once, the tasks in flight with them
             raise
-        return [results[i] for i in range(len(tasks))]
+        return retries.results()
 
-    def _fly(self, tasks, on_done, results, retries, queue, idle, running) -> None:
+    def _fly(self, tasks: list[Task], retries: Retries) -> None:
         ray = self._ray
+        queue = retries.queue
+        idle = collections.deque(range(len(self._actors)))
+        running: dict[Any, tuple[int, int]] = {}  # object ref -> (actor slot, task position)
         while queue or running:
             while queue and idle:
                 slot, i = idle.popleft(), queue.popleft()
@@ -217,12 +216,7 @@ class RayEvaluator:
                 self._replace(slot)
                 outcome = Outcome(tasks[i].index, tasks[i].seed, None, error="the Ray actor died")
             idle.append(slot)
-            if not retries.final(i, outcome):
-                queue.append(i)
-            else:
-                results[i] = outcome
-                if on_done is not None:
-                    on_done(outcome)
+            retries.settle(i, outcome)
 
     def close(self) -> None:
         """Kill the actors; shut down the Ray instance this evaluator started (leave a joined cluster)."""

@@ -8,6 +8,7 @@ for :func:`ast_toolkit.evaluate.make_evaluator`, which imports the Ray backend l
 
 from __future__ import annotations
 
+import collections
 import os
 import traceback
 from collections.abc import Callable
@@ -111,16 +112,22 @@ def run_task(task: Task, scenario: Scenario) -> Outcome:
 class Retries:
     """The retry policy of one :meth:`Evaluator.map`: counts each task's attempts and says, of each
     outcome, whether the task is flown again (an error, attempts left) or the outcome is final
-    (the episode, or the error recorded invalid after ``max_attempts``).
+    (the episode, or the error recorded invalid after ``max_attempts``). For the pool evaluators it
+    also keeps the queue of tasks to fly and the final outcomes (:meth:`settle`, :meth:`results`).
 
     Args:
         tasks: the number of tasks of the map.
         max_attempts: tries per task before its error is final.
+        on_done: called with each final outcome as :meth:`settle` records it.
     """
 
-    def __init__(self, tasks: int, max_attempts: int = MAX_ATTEMPTS):
+    def __init__(self, tasks: int, max_attempts: int = MAX_ATTEMPTS,
+                 on_done: Callable[[Outcome], None] | None = None):
         self.max_attempts = max_attempts
         self.attempts = [0] * tasks
+        self.queue: collections.deque[int] = collections.deque(range(tasks))  # task positions still to fly
+        self._results: dict[int, Outcome] = {}
+        self._on_done = on_done
 
     def start(self, i: int) -> None:
         """Task ``i`` is flown (once more)."""
@@ -131,6 +138,20 @@ class Retries:
         the task is to be flown again."""
         outcome.attempts = self.attempts[i]
         return outcome.error is None or self.attempts[i] >= self.max_attempts
+
+    def settle(self, i: int, outcome: Outcome) -> None:
+        """Task ``i`` came back with ``outcome``: back into the queue to be flown again, or recorded
+        as its final outcome (and ``on_done`` called)."""
+        if not self.final(i, outcome):
+            self.queue.append(i)
+            return
+        self._results[i] = outcome
+        if self._on_done is not None:
+            self._on_done(outcome)
+
+    def results(self) -> list[Outcome]:
+        """The final outcomes, in task order (every task settled)."""
+        return [self._results[i] for i in range(len(self.attempts))]
 
 
 def default_workers() -> int:

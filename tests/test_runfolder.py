@@ -170,3 +170,20 @@ def test_the_retry_policy_counts_attempts_and_decides():
     assert retries.final(0, again) and again.attempts == 2  # recorded invalid
     retries.start(1)
     assert retries.final(1, Outcome(1, 2, None)) and retries.attempts == [2, 1]
+
+
+def test_the_retry_policy_queues_a_failed_task_again_and_keeps_the_final_outcomes_in_order():
+    done = []
+    retries = Retries(2, max_attempts=2, on_done=done.append)
+    assert list(retries.queue) == [0, 1]
+    for i in (retries.queue.popleft(), retries.queue.popleft()):
+        retries.start(i)
+    ok = Outcome(11, 2, None)
+    retries.settle(1, ok)
+    retries.settle(0, Outcome(10, 1, None, error="the worker process died"))
+    assert list(retries.queue) == [0] and done == [ok]  # task 0 goes round again
+    retries.start(retries.queue.popleft())
+    again = Outcome(10, 1, None, error="the worker process died")
+    retries.settle(0, again)
+    assert not retries.queue and done == [ok, again] and again.attempts == 2
+    assert retries.results() == [again, ok]
