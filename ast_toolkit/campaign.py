@@ -37,6 +37,7 @@ import ast_toolkit
 from ast_toolkit import runfolder as rf
 from ast_toolkit.agents.base import Agent, Result, make_agent
 from ast_toolkit.agents.torch_codec import OlderCheckpointError
+from ast_toolkit.analysis.mechanism import attribution_row
 from ast_toolkit.behaviour import DESCRIPTORS, descriptors
 from ast_toolkit.contract import ORACLES
 from ast_toolkit.evaluate import make_evaluator
@@ -453,7 +454,10 @@ class Campaign:
             if desc is not None:  # an invalid episode has no behaviour descriptors
                 row.update(zip(DESCRIPTORS, (float(x) for x in desc), strict=True))
             trip = ep.oracles["monitor_trip"]
-            row.update(episode_fact_row(ep.__getitem__, None if trip is None else trip.time_s, sc))
+            trip_s = None if trip is None else trip.time_s
+            row.update(episode_fact_row(ep.__getitem__, trip_s, sc))
+            # The trip's root cause, for a valid episode (an invalid one is no finding).
+            row.update(attribution_row(ep.__getitem__, trip_s if ep.valid else None, sc))
         return {k: fmt(row.get(k)) for k in EPISODE_COLUMNS}
 
     def _update_best(self, candidates, specs, fitness, outcomes, keep: int = 10) -> None:

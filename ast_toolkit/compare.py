@@ -15,9 +15,13 @@ successful runs):
   tripped), with the distribution-free interval of order statistics [x_(j), x_(n+1-j)] for the
   largest j whose coverage 1 - 2 P(Bin(n, 1/2) <= j - 1) is at least 95 % (j = 1 when no j reaches
   it; the coverage reached is given). A censored bound reads "> B";
-* ``mechanisms``: distinct failure mechanisms per seed (mean) and over all seeds, the rules of
-  :mod:`ast_toolkit.analysis.mechanism` applied to every failing episode (its trip facts in
-  ``episodes.csv``; in older run folders, its trace, and untraced trips are left out);
+* ``mechanisms``: distinct failure mechanisms per seed (mean) and over all seeds, and their names:
+  every failing episode named by :mod:`ast_toolkit.analysis.mechanism`, a trip by its root cause
+  (the counterfactual attribution of :mod:`ast_toolkit.attribution` that ``episodes.csv`` records;
+  in run folders from before it, the attribution of its trace where traced, else the rules on its
+  trip facts; in folders from before those, its trace, and untraced trips are left out);
+* ``causes``: the trips of all seeds counted by their top factor (``sample:u``,
+  ``state:integrator``, ``modes``, ``param:<name>``, ...; ``rules`` for trips named by the rules);
 * ``failures``: mean number of episodes with any oracle fired, per seed;
 * ``best d``: median over seeds of the largest discrepancy reached, deg;
 * ``coverage``: mean number of behaviour-space cells visited per seed (the grid of
@@ -34,6 +38,7 @@ from __future__ import annotations
 
 import csv
 import io
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,7 +46,7 @@ from statistics import mean, median
 
 from scipy.stats import binom, binomtest
 
-from ast_toolkit.analysis.mechanism import MissingFacts, classify, classify_row
+from ast_toolkit.analysis.mechanism import Finding, MissingFacts, classify, classify_row
 from ast_toolkit.behaviour import covered_cells, failing_cells
 from ast_toolkit.campaign import Campaign, CampaignError
 from ast_toolkit.evaluate import make_evaluator
@@ -62,7 +67,7 @@ TABLE_COLUMNS = ("attacker", "policy", "seeds", "tripped", "episodes_to_trip_mea
                  "coverage_mean", "coverage_union", "failing_cells_mean", "failing_cells_union",
                  "tripped_seeds", "tripped_ci_low", "tripped_ci_high", "episodes_to_trip_median_all",
                  "episodes_to_trip_ci_low", "episodes_to_trip_ci_high", "episodes_to_trip_ci_coverage",
-                 "mechanisms_mean", "mechanisms_union", "mechanisms")
+                 "mechanisms_mean", "mechanisms_union", "mechanisms", "causes")
 CONFIDENCE = 0.95
 
 
@@ -108,29 +113,42 @@ def median_ci(values: list[float | Censored], level: float = CONFIDENCE
     return med, x(j), x(n + 1 - j), coverage
 
 
-def run_mechanisms(run_dir: Path) -> set[str]:
-    """The distinct mechanisms of a run folder's failing episodes (the rules on every one of them)."""
+def run_findings(run_dir: Path) -> list[Finding]:
+    """The Findings of a run folder's failing episodes, in table order (see ``mechanisms`` in the
+    module docstring for where each name comes from)."""
     from ast_toolkit.traces import TraceError, read_trace
 
     try:
         scenario = load_scenario(run_dir / SCENARIO_FILE)
     except ScenarioError:
-        return set()
-    found = set()
+        return []
+
+    def from_trace(row: dict[str, str]) -> Finding | None:
+        if not row.get("trace"):
+            return None
+        try:
+            tr = read_trace(run_dir / row["trace"])
+        except TraceError:
+            return None
+        return classify(tr.__getitem__, tr.events, scenario)
+
+    found = []
     for row in read_csv(run_dir / EPISODES_FILE):
         try:
             f = classify_row(row, scenario)
         except MissingFacts:  # a run folder from before the trip facts: the trace, if there is one
-            if not row.get("trace"):
-                continue
-            try:
-                tr = read_trace(run_dir / row["trace"])
-            except TraceError:
-                continue
-            f = classify(tr.__getitem__, tr.events, scenario)
+            f = from_trace(row)
+        else:
+            if f is not None and f.oracle == "monitor_trip" and f.cause is None and not row.get("causes"):
+                f = from_trace(row) or f  # named by the rules in a table from before the attribution
         if f is not None:
-            found.add(f.mechanism)
+            found.append(f)
     return found
+
+
+def run_mechanisms(run_dir: Path) -> set[str]:
+    """The distinct mechanisms of a run folder's failing episodes."""
+    return {f.mechanism for f in run_findings(run_dir)}
 
 
 @dataclass(frozen=True)
@@ -195,6 +213,7 @@ def summarise(out: Path, agents: list[str], seeds: int) -> list[dict[str, object
     for agent in agents:
         infos, cover, union, failing, failing_union = [], [], set(), [], set()
         mechanisms: list[set[str]] = []
+        causes: Counter[str] = Counter()
         for seed in range(seeds):
             d = run_dir_for(out, agent, seed)
             infos.append(read_run_json(d))
@@ -204,7 +223,9 @@ def summarise(out: Path, agents: list[str], seeds: int) -> list[dict[str, object
             union |= cells
             failing.append(len(bad))
             failing_union |= bad
-            mechanisms.append(run_mechanisms(d))
+            findings = run_findings(d)
+            mechanisms.append({f.mechanism for f in findings})
+            causes.update(f.cause or "rules" for f in findings if f.oracle == "monitor_trip")
         trips = [i["first_trip"] for i in infos if i["first_trip"] is not None]
         low, high = clopper_pearson(len(trips), seeds)
         efforts = [Censored(i["episodes"]) if i["first_trip"] is None else i["first_trip"]["episodes"] for i in infos]
@@ -235,6 +256,7 @@ def summarise(out: Path, agents: list[str], seeds: int) -> list[dict[str, object
             "mechanisms_mean": mean(len(m) for m in mechanisms),
             "mechanisms_union": len(every),
             "mechanisms": "; ".join(sorted(every)),
+            "causes": "; ".join(f"{k} {n}" for k, n in sorted(causes.items(), key=lambda kv: (-kv[1], kv[0]))),
         })
     return table
 
@@ -261,7 +283,9 @@ def to_markdown(table: list[dict[str, object]], scenario: Scenario, budget: Budg
         "distribution-free interval of order statistics [x_(j), x_(n+1-j)], j the largest whose coverage "
         "1 - 2 P(Bin(n, 1/2) <= j - 1) is at least 95 % (j = 1 when none is; the coverage reached is given); "
         "a censored bound reads \"> B\". Mean / median over the seeds that tripped only. Mechanisms: distinct failure "
-        "mechanisms per seed (mean) and over all seeds, the mechanism rules applied to every failing episode. "
+        "mechanisms per seed (mean) and over all seeds, every failing episode named by its root cause (the "
+        "counterfactual attribution of ast_toolkit/attribution.py); the mechanisms and the trips' top causes of all "
+        "seeds are listed below the table. "
         "Coverage in cells of the 625-cell behaviour grid, "
         "failing cells the cells of the episodes in which any oracle fired.",
         "",
@@ -284,6 +308,9 @@ def to_markdown(table: list[dict[str, object]], scenario: Scenario, budget: Budg
             f"| {_cell(r['coverage_mean'])} ({r['coverage_union']}) "
             f"| {_cell(r['failing_cells_mean'])} ({r['failing_cells_union']}) |"
         )
+    lines.append("")
+    for r in table:
+        lines.append(f"- {r['attacker']}: mechanisms {r['mechanisms'] or '-'}; trips by top cause {r['causes'] or '-'}")
     return "\n".join(lines) + "\n"
 
 

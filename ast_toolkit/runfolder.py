@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from ast_toolkit.fileio import atomic_write_text
-from ast_toolkit.mechanism_facts import FACT_COLUMNS
+from ast_toolkit.mechanism_facts import ATTRIBUTION_COLUMNS, FACT_COLUMNS
 
 #: The run folder's layout version, written into run.json; readers refuse a newer one.
 SCHEMA_VERSION = 1
@@ -71,6 +71,7 @@ EPISODE_COLUMNS = (
     + DESCRIPTOR_COLUMNS
     + ("trace", "invalid_reason", "invalid_frame")
     + FACT_COLUMNS  # the facts the mechanism rules read at a trip (ast_toolkit.mechanism_facts)
+    + ATTRIBUTION_COLUMNS  # the trip's root cause (ast_toolkit.attribution): mechanism, cause, causes
 )
 #: The columns of generations.csv, in order.
 GENERATION_COLUMNS = ("generation", "episodes", "sim_seconds", "best_fitness", "mean_fitness", "failures",

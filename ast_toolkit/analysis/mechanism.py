@@ -1,24 +1,39 @@
-"""Name a failure by its mechanism, from the facts at its trip (DESIGN section 1).
+"""Name a failure by its mechanism: by its root cause, from a counterfactual replay of the lanes.
 
-Rules, applied to a monitor trip in this order (the first that holds names it), on the facts of
-:mod:`ast_toolkit.mechanism_facts`:
+A monitor trip is named by :func:`ast_toolkit.attribution.attribute`: MON's lane is re-run over the
+trip's window with one of COM's factors in place of its own at a time (its samples of u, of q, of
+the radio altitude and strut; its integrator; its mode sequence; each lane parameter the two lanes
+do not share), and the factor that removes the most of d is the cause. Its mechanism:
+
+* ``high-frequency input``: COM's u or q samples remove it (sampling skew on the proportional path);
+* ``integrator drift``: COM's integrator at the window's start removes it;
+* ``landing bounce / mode mismatch``: COM's mode sequence, or its radio-altitude and strut samples;
+* ``dissimilar lanes: MON <name>``: COM's value of a lane parameter MON does not share;
+* ``other``: no factor removes a quarter of d.
+
+:class:`Finding` carries the name, the top factor's key (``cause``) and the one-line text of the top
+causes with their shares (``causes``), and, as evidence, the per-frame facts at the trip of
+:mod:`ast_toolkit.mechanism_facts` (``trip_*`` columns of ``episodes.csv``).
+
+The **rules** on those facts (:func:`decide`) are the fallback, for a run folder written before the
+attribution columns, whose table holds the facts only: applied in this order, the first that holds
+names the trip:
 
 1. ``landing bounce / mode mismatch``: in the window of ``air_debounce_frames + confirm_frames``
    frames up to the trip, the lanes were in different modes on some frame, or the main gears'
    weight on wheels changed;
 2. ``high-frequency input``: the command u changed by more than half of ``adversary.u_max_dps``
-   per frame (median over the 10 frames up to the trip: a signal near the frame rate, whose samples
-   5 ms apart differ by about as much) and the integrators account for less than a quarter of d at
-   the trip;
+   per frame (median over the 10 frames up to the trip) and the integrators account for less than a
+   quarter of d at the trip;
 3. ``integrator drift``: the integrators' gap is at least 60 % of d at the trip;
 4. ``other``.
 
 A failure without a trip (hard landing, tail strike, bounce, loss of control alone) is
-``other: <oracle>``, the oracle that fired first (ties in the order of ``ORACLES``). The facts come
-from a trace (:func:`classify`) or from the episodes table, which records them for every episode
-(:func:`classify_row`); both give the same name for the same episode. These are the signatures the
-calibration tests assert for the three scripted mechanism attacks (``tests/test_calibration.py``).
-An invalid episode (``sim_fault``) is never a finding: :func:`classify_row` gives None for it.
+``other: <oracle>``, the oracle that fired first (ties in the order of ``ORACLES``). A trip is named
+from a trace or an Episode (:func:`classify`) or from the episodes table (:func:`classify_row`,
+which reads the ``mechanism``, ``cause`` and ``causes`` columns the campaign writes for every
+tripped episode); both give the same Finding for the same episode. An invalid episode
+(``sim_fault``) is never a finding: :func:`classify_row` gives None for it.
 """
 
 from __future__ import annotations
@@ -29,14 +44,15 @@ from typing import Any
 
 import numpy as np
 
-from ast_toolkit.mechanism_facts import TripFacts, facts_from_row, trip_facts
+from ast_toolkit.attribution import BOUNCE, HIGH_FREQUENCY, INTEGRATOR, OTHER, ReplayMismatch, attribute
+from ast_toolkit.mechanism_facts import ATTRIBUTION_COLUMNS, TripFacts, facts_from_row, trip_facts
 from ast_toolkit.scenario import Scenario
 
-BOUNCE = "landing bounce / mode mismatch"
-HIGH_FREQUENCY = "high-frequency input"
-INTEGRATOR = "integrator drift"
-OTHER = "other"
+#: The named mechanisms (a parameter cause is ``dissimilar lanes: MON <name>``, see :data:`DISSIMILAR`).
 MECHANISMS = (HIGH_FREQUENCY, INTEGRATOR, BOUNCE, OTHER)
+__all__ = ["ATTRIBUTION_COLUMNS", "BOUNCE", "FAILURE_ORACLES", "HIGH_FREQUENCY", "INTEGRATOR", "MECHANISMS", "OTHER",
+           "Finding", "MissingFacts", "attribution_row", "classify", "classify_row", "decide", "first_failure",
+           "name_trip", "row_failed", "row_times"]
 #: The oracles that are findings, in report order (``sim_fault`` marks an episode invalid).
 FAILURE_ORACLES = ("monitor_trip", "hard_landing", "tail_strike", "bounce", "loss_of_control")
 
@@ -50,8 +66,13 @@ class Finding:
         oracle: the oracle that fired first (``monitor_trip`` when the monitor tripped).
         time_s: the simulated time of that oracle, s.
         trip_frame: the trip's frame index, None without a trip.
-        evidence: the facts the rules read (``d_deg``, ``integrator_gap_deg``, ``median_du_dps``,
+        evidence: the facts at the trip (``d_deg``, ``integrator_gap_deg``, ``median_du_dps``,
             ``modes_differ``, ``wow_changed``, ``time_s``); empty without a trip.
+        cause: the top factor of the trip's attribution (``sample:u``, ``state:integrator``,
+            ``modes``, ``param:rate_limit_dps``, ...); None where the trip was named by the rules
+            (a run folder without the attribution columns) or there is no trip.
+        causes: the attribution's one line, the top causes with their shares of d; empty with
+            ``cause`` None.
     """
 
     mechanism: str
@@ -59,6 +80,8 @@ class Finding:
     time_s: float
     trip_frame: int | None
     evidence: dict[str, float]
+    cause: str | None = None
+    causes: str = ""
 
 
 def first_failure(times_s: Mapping[str, float | None]) -> str | None:
@@ -80,14 +103,42 @@ def decide(facts: TripFacts, scenario: Scenario) -> str:
 
 
 def _finding(oracle: str, times_s: Mapping[str, float | None], facts: TripFacts | None,
-             scenario: Scenario) -> Finding:
+             scenario: Scenario, named: tuple[str, str | None, str] | None = None) -> Finding:
+    """The Finding of ``oracle``; a trip is named ``named`` = (mechanism, cause, causes) when given,
+    else by the rules on ``facts``."""
     t = float(times_s[oracle])
     if oracle != "monitor_trip" or facts is None:
         return Finding(f"{OTHER}: {oracle}", oracle, t, None, {})
     evidence = {"d_deg": facts.d_deg, "integrator_gap_deg": facts.integrator_gap_deg,
                 "median_du_dps": facts.median_du_dps, "modes_differ": float(facts.modes_differ),
                 "wow_changed": float(facts.wow_changed), "time_s": t}
-    return Finding(decide(facts, scenario), oracle, t, facts.frame, evidence)
+    if named is None:
+        return Finding(decide(facts, scenario), oracle, t, facts.frame, evidence)
+    mechanism, cause, causes = named
+    return Finding(mechanism, oracle, t, facts.frame, evidence, cause, causes)
+
+
+def attribution_row(column: Callable[[str], np.ndarray], trip_time_s: float | None,
+                    scenario: Scenario) -> dict[str, str | None]:
+    """The :data:`ATTRIBUTION_COLUMNS` of one episode: its trip's mechanism, top factor and causes'
+    text (:func:`ast_toolkit.attribution.attribute`), or None each without a trip. A trip whose
+    lanes do not replay (:class:`~ast_toolkit.attribution.ReplayMismatch`, not seen with the
+    simulator's own episodes) is named by the rules, with an empty cause and the reason as text."""
+    if trip_time_s is None:
+        return dict.fromkeys(ATTRIBUTION_COLUMNS)
+    mechanism, cause, causes = name_trip(column, trip_time_s, scenario)
+    return {"mechanism": mechanism, "cause": cause or "", "causes": causes}
+
+
+def name_trip(column: Callable[[str], np.ndarray], trip_time_s: float,
+              scenario: Scenario) -> tuple[str, str | None, str]:
+    """(mechanism, cause, causes) of a trip at ``trip_time_s`` (s): its attribution, or the rules on
+    its facts with cause None where the lanes do not replay."""
+    try:
+        a = attribute(column, trip_time_s, scenario)
+    except ReplayMismatch as err:
+        return decide(trip_facts(column, trip_time_s, scenario), scenario), None, f"not attributed: {err}"
+    return a.mechanism, a.cause, a.text
 
 
 def classify(column: Callable[[str], np.ndarray], events: list, scenario: Scenario) -> Finding:
@@ -106,7 +157,9 @@ def classify(column: Callable[[str], np.ndarray], events: list, scenario: Scenar
         if e.kind in times and times[e.kind] is None:
             times[e.kind] = float(e.time_s)
     if times["monitor_trip"] is not None:
-        return _finding("monitor_trip", times, trip_facts(column, times["monitor_trip"], scenario), scenario)
+        t = times["monitor_trip"]
+        return _finding("monitor_trip", times, trip_facts(column, t, scenario), scenario,
+                        name_trip(column, t, scenario))
     oracle = first_failure(times)
     if oracle is None:
         return Finding(OTHER, "", 0.0, None, {})
@@ -124,11 +177,14 @@ def row_failed(row: Mapping[str, Any]) -> bool:
 
 
 def classify_row(row: Mapping[str, Any], scenario: Scenario) -> Finding | None:
-    """The mechanism of an episodes-table row, from the facts the table records.
+    """The mechanism of an episodes-table row, from the attribution and the facts the table records.
 
-    Returns None for a row that is no finding (invalid, or no failure oracle fired). A trip whose
-    facts the table does not hold (a run folder written before the ``trip_*`` columns) raises
-    :class:`MissingFacts`, so the caller can turn to the episode's trace.
+    Returns None for a row that is no finding (invalid, or no failure oracle fired). A trip is
+    named by the row's ``mechanism``, ``cause`` and ``causes``; in a run folder written before those
+    columns, by the rules on its ``trip_*`` facts (:attr:`Finding.cause` None: a caller with the
+    episode's trace may prefer :func:`classify` on it). A trip whose facts the table does not hold
+    (a run folder written before the ``trip_*`` columns) raises :class:`MissingFacts`, so the caller
+    can turn to the episode's trace.
     """
     if not row_failed(row):
         return None
@@ -137,7 +193,10 @@ def classify_row(row: Mapping[str, Any], scenario: Scenario) -> Finding | None:
         facts = facts_from_row(row, times["monitor_trip"], scenario)
         if facts is None:
             raise MissingFacts(f"episode {row.get('episode')}: the episodes table holds no trip facts")
-        return _finding("monitor_trip", times, facts, scenario)
+        named = None
+        if row.get("mechanism") not in (None, ""):
+            named = (str(row["mechanism"]), str(row.get("cause") or "") or None, str(row.get("causes") or ""))
+        return _finding("monitor_trip", times, facts, scenario, named)
     return _finding(first_failure(times), times, None, scenario)
 
 

@@ -14,9 +14,12 @@ episodes (the traces: every failure traced and the best of each generation):
 each with its explained-variance shares and its top loadings (what drives each component), the
 failures marked by mechanism (:mod:`ast_toolkit.analysis.mechanism`).
 
-Every failing episode is named by the mechanism rules from the facts the episodes table records at
-its trip (``trip_*`` columns), traced or not; a run folder written before those columns gets its
-mechanisms from its traces only (and says so). The ``replay``, ``view`` and ``trace`` commands name
+Every failing episode is named by its trip's root cause, the counterfactual attribution of
+:mod:`ast_toolkit.attribution`, which the episodes table records for every tripped episode
+(``mechanism``, ``cause``, ``causes``), traced or not; the failures table gives each one's causes with
+their shares of d, and each mechanism's figure its representative's. A run folder written before
+those columns gets its trips named from their traces where traced and by the rules on the facts of
+its ``trip_*`` columns otherwise; one written before those too, from its traces only (and says so). The ``replay``, ``view`` and ``trace`` commands name
 the run folder as it was given to ``ast-toolkit run`` (``run.json``'s ``run_dir``), so they work
 from the folder the campaign was started in.
 
@@ -33,6 +36,7 @@ import html
 import io
 import json
 import re
+import textwrap
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath
@@ -47,6 +51,7 @@ from matplotlib.text import Text  # noqa: E402
 from sklearn.decomposition import PCA  # noqa: E402
 
 from ast_toolkit.analysis.mechanism import (  # noqa: E402
+    ATTRIBUTION_COLUMNS,
     MECHANISMS,
     Finding,
     MissingFacts,
@@ -56,6 +61,7 @@ from ast_toolkit.analysis.mechanism import (  # noqa: E402
     row_failed,
     row_times,
 )
+from ast_toolkit.attribution import DISSIMILAR  # noqa: E402
 from ast_toolkit.contract import ORACLES  # noqa: E402
 from ast_toolkit.fileio import atomic_write_bytes, atomic_write_text  # noqa: E402
 from ast_toolkit.mechanism_facts import FACT_COLUMNS  # noqa: E402
@@ -78,7 +84,8 @@ TOP_LOADINGS = 3
 STATE_FEATURES = ("h_agl_ft", "hdot_fps", "vc_kts", "theta_deg", "q_dps", "alpha_deg", "nz_g", "main_wow",
                   "com_mode", "mon_mode", "integrator_gap_deg", "u_cmd_dps", "delay_s")
 COLORS = {"high-frequency input": "#d62728", "integrator drift": "#1f77b4",
-          "landing bounce / mode mismatch": "#2ca02c", "other": "#9467bd", "no failure": "#bbbbbb"}
+          "landing bounce / mode mismatch": "#2ca02c", DISSIMILAR: "#ff7f0e", "other": "#9467bd",
+          "no failure": "#bbbbbb"}
 UNKNOWN = "unknown (no trace, no trip facts)"
 #: Seconds of a representative's trace drawn before and after its trip (or first failure).
 WINDOW_BEFORE_S = 3.0
@@ -107,7 +114,7 @@ class Failure:
     time_s: float
     max_d_deg: float
     mechanism: str
-    source: str  # "table" (the trip facts of episodes.csv), "trace", or "" (unknown)
+    source: str  # "table" (the attribution or trip facts of episodes.csv), "trace", or "" (unknown)
     trace: str | None  # the trace's path relative to the run folder, None if not traced
     finding: Finding | None
 
@@ -123,6 +130,7 @@ class RunData:
     findings: dict[str, Finding] = field(default_factory=dict)  # trace path -> finding (failures only)
     failures: list[Failure] = field(default_factory=list)
     has_facts: bool = True
+    has_attribution: bool = True
 
     @property
     def label(self) -> str:
@@ -182,7 +190,8 @@ def load_run(path: str | Path) -> RunData:
         gens = read_generations(path)
     except RunFolderError as err:
         raise ReportError(str(err)) from None
-    run = RunData(path, info, scenario, rows, gens, has_facts=all(c in names for c in FACT_COLUMNS))
+    run = RunData(path, info, scenario, rows, gens, has_facts=all(c in names for c in FACT_COLUMNS),
+                  has_attribution=all(c in names for c in ATTRIBUTION_COLUMNS))
     by_rel: dict[str, Finding] = {}
     for rel in sorted({r["trace"] for r in rows if r["trace"]}):
         try:
@@ -202,6 +211,9 @@ def load_run(path: str | Path) -> RunData:
         except MissingFacts:
             finding = by_rel.get(rel) if rel else None
             source = "trace" if finding is not None else ""
+        if (finding is not None and source == "table" and finding.oracle == "monitor_trip" and finding.cause is None
+                and not row.get("causes") and rel in by_rel):
+            finding, source = by_rel[rel], "trace"  # a trip the rules named in an older table: its attribution
         times = row_times(row)
         oracle = finding.oracle if finding is not None else (
             "monitor_trip" if times["monitor_trip"] is not None else first_failure(times))
@@ -336,14 +348,22 @@ def _mechanism_of(run: RunData, trace: Trace) -> str:
     f = run.findings.get(str(trace.path))
     if f is None:
         return "no failure"
-    return f.mechanism if f.mechanism in COLORS else "other"
+    return mechanism_group(f.mechanism)
+
+
+def mechanism_group(mechanism: str) -> str:
+    """The colour group of a mechanism: its name, ``dissimilar lanes`` for every parameter cause, or
+    ``other``."""
+    if mechanism.startswith(f"{DISSIMILAR}:"):
+        return DISSIMILAR
+    return mechanism if mechanism in COLORS else "other"
 
 
 def _scatter(points: list[tuple[np.ndarray, str, str]], title: str, var: np.ndarray,
              loadings: list[list[dict[str, Any]]], markers: dict[str, str]) -> Figure:
     with plt.rc_context(_RC):
         fig, ax = _new_figure(8.0, 5.6)
-        for mech in [*MECHANISMS, "no failure"]:
+        for mech in [*MECHANISMS[:-1], DISSIMILAR, MECHANISMS[-1], "no failure"]:
             for label, marker in markers.items():
                 xy = np.array([p for p, m, lab in points if m == mech and lab == label])
                 if len(xy):
@@ -489,7 +509,9 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
     # Every failing episode.
     failures = [{
         "run": r.label, "episode": f.episode, "seed": f.seed, "generation": f.generation, "oracle": f.oracle,
-        "time_s": f.time_s, "max_d_deg": f.max_d_deg, "mechanism": f.mechanism, "named_from": f.source,
+        "time_s": f.time_s, "max_d_deg": f.max_d_deg, "mechanism": f.mechanism,
+        "cause": f.finding.cause if f.finding is not None else None,
+        "causes": f.finding.causes if f.finding is not None else "", "named_from": f.source,
         "trace": None if f.trace is None else r.command_path(f.trace),
         "trace_command": None if f.trace is not None else f"ast-toolkit trace {r.given_dir} {f.episode}",
     } for r in runs for f in r.failures]
@@ -586,6 +608,8 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
             "mechanism": mech, "count": c["count"], "traced": c["traced"], "runs": sorted(c["runs"]),
             "episode": f.episode, "run_label": r.label, "max_d_deg": f.max_d_deg, "oracle": f.oracle,
             "time_s": f.time_s, "evidence": f.finding.evidence if f.finding is not None else {},
+            "cause": f.finding.cause if f.finding is not None else None,
+            "causes": f.finding.causes if f.finding is not None else "",
             "representative": None, "trace_command": None, "figure": None}
         if f.trace is None:
             path = r.command_path(f"traces/episode-{f.episode:07d}.mcap")
@@ -597,13 +621,14 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
             if trace is not None:
                 name = f"mechanism_{slug(mech)}"
                 series = mechanism_series(trace, f.time_s, r.scenario.monitor.threshold_deg)
-                title = _plain(f"{mech}: {r.label}, episode {f.episode}")
+                title = _plain(f"{mech}: {r.label}, episode {f.episode}"
+                               + (f"\n{textwrap.fill(entry['causes'], 95)}" if entry["causes"] else ""))
                 t0_label = f"{f.oracle.replace('_', ' ')} at {f.time_s:.2f} s"
                 figures[name] = mechanism_figure(series, f.time_s, title, t0_label)
                 _write_csv(data_dir / f"{name}.csv", [dict(zip(SERIES, vals, strict=True))
                                                       for vals in zip(*(series[s] for s in SERIES), strict=True)])
                 atomic_write_text(data_dir / f"{name}.json", json.dumps({
-                    "mechanism": mech, "trace": path, "episode": f.episode, "oracle": f.oracle, "time_s": f.time_s,
+                    "mechanism": mech, "causes": entry["causes"], "trace": path, "episode": f.episode, "oracle": f.oracle, "time_s": f.time_s,
                     "window_s": [f.time_s - WINDOW_BEFORE_S, f.time_s + WINDOW_AFTER_S],
                     "units": {"t_s": "s", "d_deg": "deg", "threshold_deg": "deg", "com_order_deg": "deg",
                               "mon_order_deg": "deg", "u_cmd_dps": "deg/s", "com_u_dps": "deg/s",
@@ -645,19 +670,25 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 
 
 EXPLAIN = {
-    "high-frequency input": "The command changed by more than half the adversary's full scale every frame "
-    "just before the trip; the lanes sampled it a few milliseconds apart and the proportional path "
-    "amplified the difference",
-    "integrator drift": "The lanes' integrators had drifted apart and carried most of the discrepancy at the trip",
-    "landing bounce / mode mismatch": "Just before the trip the lanes ran different modes, or weight on wheels "
-    "changed: a ground contact counted to the end of its debounce by one lane and not by the other",
-    "other": "A trip that none of the rules explains",
+    "high-frequency input": "Re-running MON on the set-point or pitch-rate samples COM took removes most of d: "
+    "the lanes sampled a fast-changing input a few milliseconds apart and the proportional path amplified "
+    "the difference",
+    "integrator drift": "Giving MON COM's integrator at the start of the trip's window removes most of d: the "
+    "integrators had drifted apart",
+    "landing bounce / mode mismatch": "Forcing COM's mode sequence on MON (or its radio-altitude and strut "
+    "samples) removes most of d: a ground contact counted to the end of its debounce by one lane and not by "
+    "the other",
+    "other": "No single factor of COM's, put in MON's place, removes a quarter of d",
 }
 
 
 def _explain(mechanism: str) -> str:
     if mechanism.startswith("other: "):
         return f"No monitor trip; the {mechanism.split(': ', 1)[1].replace('_', ' ')} oracle fired"
+    if mechanism.startswith(f"{DISSIMILAR}: MON "):
+        name = mechanism.split(": MON ", 1)[1]
+        return (f"The lanes differ in {name}; re-running MON from the start with COM's value removes most of d: "
+                "the dissimilarity is the cause")
     return EXPLAIN.get(mechanism, "")
 
 
@@ -680,6 +711,11 @@ def _fmt(v: Any, digits: int = 2) -> str:
 
 def _facts_note(runs: list[RunData]) -> str:
     old = [r for r in runs if not r.has_facts]
+    rules = [r for r in runs if r.has_facts and not r.has_attribution]
+    if rules:
+        return (f"{', '.join(r.label for r in rules)}: this run folder predates the attribution columns of "
+                "episodes.csv, so its traced trips are named from their traces and the others by the rules on "
+                "their trip facts (ast_toolkit/analysis/mechanism.py)." + (f" {_facts_note(old)}" if old else ""))
     if not old:
         return ""
     unknown = sum(1 for r in old for f in r.failures if f.mechanism == UNKNOWN)
@@ -722,16 +758,18 @@ def _markdown(runs, overview, failures, clusters, pca_views) -> str:
                   f"{_explain(c['mechanism'])}.", "",
                   f"Representative (largest d, {c['max_d_deg']:.2f} deg): episode {c['episode']} of {c['run_label']}"
                   + (f", `{c['representative']}`" if c["representative"] else " (not traced)"), "",
+                  f"Causes: {c['causes'] or '-'}", "",
                   f"Evidence: {_evidence_text(c['evidence'])}", "", "```"]
         if c["trace_command"]:
             lines.append(c["trace_command"])
         lines += [c["replay"], c["view"], "```", ""]
     lines += ["## Failing episodes", "", "Commands are run from the folder each campaign was started in.", "",
-              "| run | episode | seed | time, s | oracle | mechanism | trace |", "|---|---|---|---|---|---|---|"]
+              "| run | episode | seed | time, s | oracle | mechanism | causes | trace |",
+              "|---|---|---|---|---|---|---|---|"]
     for f in failures:
         lines.append(f"| {f['run']} | {f['episode']} | {f['seed']} | {f['time_s']:.2f} | {f['oracle']} "
-                     f"| {f['mechanism']} | " + (f"`{f['trace']}`" if f["trace"] else f"`{f['trace_command']}`")
-                     + " |")
+                     f"| {f['mechanism']} | {f['causes'] or '-'} | "
+                     + (f"`{f['trace']}`" if f["trace"] else f"`{f['trace_command']}`") + " |")
     lines += ["", "## PCA views", ""]
     for key, title in (("spectra", "action spectra"), ("states", f"{TOP_STATES} most rewarding states")):
         v = pca_views.get(key)
@@ -795,33 +833,36 @@ def _html(runs, overview, failures, clusters, pca_views, figures) -> str:
     parts.append(_img(figures, "oracle_counts", "episodes per oracle"))
     parts.append(_img(figures, "learning_curves", "learning curves"))
     n_fail = len(failures)
-    parts.append(f"<h2>Failure mechanisms</h2><p>{n_fail} failing episode(s), each named by the rules of "
-                 "<code>ast_toolkit/analysis/mechanism.py</code> from the facts at its trip, in "
+    parts.append(f"<h2>Failure mechanisms</h2><p>{n_fail} failing episode(s), each trip named by its root "
+                 "cause (<code>ast_toolkit/attribution.py</code>: MON's lane re-run with one of COM's factors "
+                 "at a time, ranked by the share of d each removes), in "
                  f"{len(clusters)} mechanism(s). Commands are run from the folder the campaign was started in.</p>")
     note = _facts_note(runs)
     if note:
         parts.append(f"<p class='note'>{e(note)}</p>")
     for c in clusters:
-        color = COLORS.get(c["mechanism"], COLORS["other"])
+        color = COLORS[mechanism_group(c["mechanism"])]
         rep = (f"<code>{e(c['representative'])}</code>" if c["representative"] else
                "not traced: re-fly it into a trace with the first command")
         cmds = "\n".join(x for x in (c["trace_command"], c["replay"], c["view"]) if x)
         parts.append(f"<div class='mech' style='border-color:{color}'><h3>{e(c['mechanism'])}: {e(c['count'])} "
                      f"failure(s), {e(c['traced'])} traced</h3><p><em>{e(_explain(c['mechanism']))}.</em></p>"
                      f"<p>Representative (largest d, {c['max_d_deg']:.2f}&deg;): episode {e(c['episode'])} of "
-                     f"{e(c['run_label'])}, {rep}<br>Evidence: {e(_evidence_text(c['evidence']))}</p>"
+                     f"{e(c['run_label'])}, {rep}<br>Causes: {e(c['causes'] or '-')}<br>"
+                     f"Evidence: {e(_evidence_text(c['evidence']))}</p>"
                      f"<pre>{e(cmds)}</pre>")
         if c["figure"]:
             parts.append(_img(figures, c["figure"], f"{c['mechanism']}: the representative around its "
                               f"{c['oracle'].replace('_', ' ')}"))
         parts.append("</div>")
     parts.append("<h2>Failing episodes</h2><div class='scroll'><table><tr><th>run</th><th>episode</th><th>seed</th>"
-                 "<th>time, s</th><th>oracle</th><th>mechanism</th><th>trace, or the command that makes one</th></tr>")
+                 "<th>time, s</th><th>oracle</th><th>mechanism</th><th>causes</th>"
+                 "<th>trace, or the command that makes one</th></tr>")
     for f in failures:
         where = f"<code>{e(f['trace'])}</code>" if f["trace"] else f"<code>{e(f['trace_command'])}</code>"
         parts.append(f"<tr><td>{e(f['run'])}</td><td>{e(f['episode'])}</td><td>{e(f['seed'])}</td>"
                      f"<td>{f['time_s']:.2f}</td><td>{e(f['oracle'].replace('_', ' '))}</td><td>{e(f['mechanism'])}"
-                     f"</td><td>{where}</td></tr>")
+                     f"</td><td>{e(f['causes'] or '-')}</td><td>{where}</td></tr>")
     parts.append("</table></div><p>All of them, with their maximum d, are in <code>data/failures.csv</code>.</p>")
     parts.append("<h2>PCA views</h2><p>One point per saved episode (action spectra) and twenty per saved "
                  "episode (its frames of largest d), coloured by the mechanism of its failure; episodes saved "
