@@ -157,6 +157,21 @@ def test_the_contract_imports_nothing_of_the_package_and_only_the_standard_libra
     assert roots - {"numpy"} <= set(sys.stdlib_module_names), roots
 
 
+def test_the_lane_law_and_the_attribution_sit_beside_the_contract_and_the_scenario():
+    # The lane law is pure: the simulator runs it and the attribution re-runs it offline, so neither
+    # it nor the attribution reaches the simulator (or JSBSim, which only sim/ imports).
+    graph = import_graph()
+    assert graph["ast_toolkit.lanes"] == {"ast_toolkit.contract", "ast_toolkit.scenario"}
+    assert graph["ast_toolkit.attribution"] == {"ast_toolkit.contract", "ast_toolkit.lanes", "ast_toolkit.scenario"}
+    assert "ast_toolkit.lanes" in graph["ast_toolkit.sim.core"]
+    assert not any(m == "ast_toolkit.sim.fcc" for m in graph)
+    for name in ("lanes", "attribution"):
+        tree = ast.parse((PACKAGE_ROOT / f"{name}.py").read_text())
+        roots = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        roots |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+        assert roots - {"numpy", "ast_toolkit"} <= set(sys.stdlib_module_names), (name, roots)
+
+
 def test_the_policies_depend_on_the_contract_and_the_file_codec_only():
     # fileio (atomic writes, the one numpy-to-JSON codec) is a leaf like the contract: it imports
     # nothing of the package, so the policies stay at the bottom with it.
@@ -174,7 +189,8 @@ def test_the_attackers_analysis_and_trace_reader_load_neither_jsbsim_nor_the_sim
         from ast_toolkit.agents import AGENTS
         attackers = sorted({cls.__module__ for cls in AGENTS.values()})
         for name in attackers + ["ast_toolkit.policies", "ast_toolkit.analysis", "ast_toolkit.analysis.report",
-                                 "ast_toolkit.analysis.mechanism", "ast_toolkit.traces"]:
+                                 "ast_toolkit.analysis.mechanism", "ast_toolkit.traces", "ast_toolkit.lanes",
+                                 "ast_toolkit.attribution"]:
             importlib.import_module(name)
         loaded = sorted(m for m in sys.modules
                         if m.split(".")[0] == "jsbsim" or m == "ast_toolkit.sim" or m.startswith("ast_toolkit.sim."))

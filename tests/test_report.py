@@ -18,6 +18,7 @@ from ast_toolkit.analysis.mechanism import (
     BOUNCE,
     HIGH_FREQUENCY,
     INTEGRATOR,
+    attribution_row,
     classify,
     classify_row,
     row_failed,
@@ -62,10 +63,12 @@ def test_the_rules_name_the_three_scripted_mechanisms_from_traces_and_from_table
     from_trace = classify(trace.__getitem__, trace.events, scenario)
     # From the episodes-table row, as the campaign writes it (strings, floats by repr).
     row = {k: _fmt(v) for k, v in episode_fact_row(ep.__getitem__, trip.time_s, scenario).items()}
+    row.update({k: _fmt(v) for k, v in attribution_row(ep.__getitem__, trip.time_s, scenario).items()})
     row.update({"episode": "0", "valid": "1", "duration_s": _fmt(ep.duration_s),
                 **{f"{o}_s": _fmt(ep.oracles[o].time_s if ep.oracles[o] else None) for o in ep.oracles}})
     from_row = classify_row(row, scenario)
-    assert from_trace == finding and from_row == finding  # same name, same evidence, bit for bit
+    assert from_trace == finding and from_row == finding  # same name, cause and evidence, bit for bit
+    assert finding.cause and finding.causes
 
 
 def test_a_landing_without_failure_is_not_a_mechanism(scenario, nominal):
