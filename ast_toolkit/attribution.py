@@ -50,8 +50,10 @@ skew on the proportional path); ``state:integrator`` -> ``integrator drift``; ``
 -> ``landing bounce / mode mismatch``; ``param:X`` -> ``dissimilar lanes: MON X``; a top share
 below :data:`MIN_SHARE` -> ``other``.
 
-Cost: the replay is 2 x (trip frame) lane steps and each parameter factor one more MON replay; a
-75 s episode (7,400 frames) takes about 30 ms plus about 12 ms per parameter factor (see the README).
+Cost: the replay is 2 x (trip frame) lane steps and each parameter factor one more MON replay up
+to the trip; the counterfactuals over W are a few dozen steps each. Measured (best of 7, on 2
+shared cores): 29 ms for a trip at 73.7 s (7,369 frames), 35 ms with one parameter factor, 2 ms for
+a trip at 4.4 s.
 """
 
 from __future__ import annotations

@@ -2,10 +2,10 @@ import numpy as np
 import pytest
 
 from ast_toolkit.contract import Mode
+from ast_toolkit.lanes import Lane, Monitor
 from ast_toolkit.policies.attacks import Noise
 from ast_toolkit.scenario import LaneParams, MonitorConfig
 from ast_toolkit.sim.core import rollout
-from ast_toolkit.lanes import Lane, Monitor
 
 
 def test_identical_lanes_without_delay_give_bit_identical_orders(scenario):

@@ -48,10 +48,10 @@ from ast_toolkit.contract import (
     Event,
     Mode,
 )
+from ast_toolkit.lanes import Lane, Monitor
 from ast_toolkit.policies import Policy
 from ast_toolkit.scenario import OraclesConfig, Scenario
 from ast_toolkit.sim.aircraft import Aircraft, TrimError, trim_approach
-from ast_toolkit.lanes import Lane, Monitor
 from ast_toolkit.sim.operator import Operator
 
 RAD2DEG = 180.0 / math.pi
