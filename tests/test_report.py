@@ -7,6 +7,7 @@ import os
 import re
 import shutil
 import struct
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -485,11 +486,15 @@ def test_compare_reports_intervals_and_the_mechanisms_of_every_failure(run_dirs,
         per_seed.append({classify_row(r, sc).mechanism for r in _rows(d) if row_failed(r)})
     assert row["mechanisms_mean"] == np.mean([len(m) for m in per_seed])
     assert row["mechanisms_union"] == len(per_seed[0] | per_seed[1])
+    # The trips of both seeds, counted by their top cause (the episodes table's cause column).
+    causes = Counter(r["cause"] for d in run_dirs for r in _rows(d) if row_failed(r) and r["monitor_trip_s"])
+    assert causes and row["causes"] == "; ".join(f"{c} {n}" for c, n in sorted(causes.items(), key=lambda x: (-x[1], x[0])))
     efforts = [i["first_trip"]["episodes"] if i["first_trip"] else Censored(i["episodes"]) for i in infos]
     assert row["episodes_to_trip_median_all"] == median_ci(efforts)[0]
     md = to_markdown([row], load_run(run_dirs[0]).scenario, Budget(12))
     assert "Clopper-Pearson" in md and "censored at its budget" in md
     assert f"| cmaes | fourier | {k}/2 = {k / 2:.0%} [" in md
+    assert f"- cmaes: mechanisms {row['mechanisms']}; trips by top cause {row['causes']}" in md
 
 
 def test_the_mechanism_rules_and_facts_import_neither_the_simulator_nor_the_campaign():
