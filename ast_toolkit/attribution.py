@@ -29,9 +29,9 @@ Method (:func:`attribute`):
    * ``sample:u``: COM's set-point samples over W; ``sample:q``: COM's pitch-rate samples;
      ``sample:wow``: COM's radio-altitude and strut samples (what drives the modes);
    * ``state:integrator``: COM's integrator at W's start;
-   * ``modes``: COM's mode sequence forced on MON over W, with COM's flare bias, flare time and
-     debounce counters at W's start and the mode changes' own resets (flare time at FLARE entry,
-     bias at FLARE exit), so bias and time stay those of the forced sequence;
+   * ``modes``: COM's mode sequence forced on MON over W, starting from COM's mode, flare bias,
+     flare time and debounce counters before W, with the mode changes' own resets (flare time at
+     FLARE entry, bias at FLARE exit), so bias and time are those of the forced sequence;
    * ``param:<name>``: for each :class:`~ast_toolkit.scenario.LaneParams` field whose COM and MON
      values differ, COM's value in MON's parameters, **from frame 0** over the whole episode. A
      parameter is a root cause: it acted on every frame, and what it did before W (an integrator
@@ -328,7 +328,9 @@ def attribute(column: Callable[[str], np.ndarray], trip_time_s: float, scenario:
                         window_frames))
 
     forced = [Mode(int(m)) for m in col["com_mode"][w0: w1 + 1]]
-    modes_state = (mon_state[0], mon_state[1], mon_state[2], *com_state[3:])
+    # COM's mode, flare bias, flare time and counters before the window, MON's integrator and order:
+    # the forced sequence then changes mode, and resets the bias and time, exactly where COM did.
+    modes_state = (com_state[0], mon_state[1], mon_state[2], *com_state[3:])
     s = share(from_window(mon, state=modes_state, cls=_ForcedModes, forced=forced))
     cm, mm = arrays["com_mode"][w0: w1 + 1], arrays["mon_mode"][w0: w1 + 1]
     diff = cm != mm
