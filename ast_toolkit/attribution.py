@@ -60,6 +60,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -83,8 +84,21 @@ FACTORS = ("sample:wow", "sample:u", "sample:q", "modes", "state:integrator")
 #: Causes the one-line text names at most.
 TEXT_CAUSES = 3
 
-_STATE = ("mode", "integrator_deg", "order_deg", "bias_deg", "flare_time_s", "wow_frames", "air_frames")
 _SAMPLES = ("u_dps", "q_dps", "ra_ft", "strut_ft")
+
+
+class LaneState(NamedTuple):
+    """A lane's state between two frames (the :class:`~ast_toolkit.lanes.Lane` attributes of these
+    names): mode, integrator (deg), last order (deg), flare bias (deg), flare time (s), and the
+    frames with and without weight on wheels."""
+
+    mode: Mode
+    integrator_deg: float
+    order_deg: float
+    bias_deg: float
+    flare_time_s: float
+    wow_frames: int
+    air_frames: int
 
 
 class ReplayMismatch(ValueError):
@@ -161,13 +175,13 @@ def rank(causes: Sequence[Cause]) -> list[Cause]:
 # -- lanes ------------------------------------------------------------------------------------------
 
 
-def _snapshot(lane: Lane) -> tuple:
-    return tuple(getattr(lane, n) for n in _STATE)
+def _snapshot(lane: Lane) -> LaneState:
+    return LaneState(*(getattr(lane, n) for n in LaneState._fields))
 
 
-def _lane(params: LaneParams, frame_s: float, state: tuple, cls: type[Lane] = Lane) -> Lane:
+def _lane(params: LaneParams, frame_s: float, state: LaneState, cls: type[Lane] = Lane) -> Lane:
     lane = cls(params, frame_s)
-    for name, value in zip(_STATE, state, strict=True):
+    for name, value in state._asdict().items():
         setattr(lane, name, value)
     return lane
 
@@ -201,7 +215,7 @@ def _trim_estimate(col: dict[str, list], name: str, params: LaneParams, frame_s:
 
 
 def _replay(col: dict[str, list], arrays: dict[str, np.ndarray], name: str, params: LaneParams, frame_s: float, last: int,
-            keep: int) -> tuple[list[float], tuple]:
+            keep: int) -> tuple[list[float], LaneState]:
     """Re-run one lane over frames 0..last on its samples, checking each frame against the record.
 
     Returns its orders (frames 0..last) and its state after frame ``keep - 1``."""
@@ -211,7 +225,7 @@ def _replay(col: dict[str, list], arrays: dict[str, np.ndarray], name: str, para
     lane = Lane(params, frame_s)
     lane.reset(_trim_estimate(col, name, params, frame_s))
     step = lane.step
-    kept = _snapshot(lane) if keep == 0 else ()
+    kept = _snapshot(lane)
     step(u[0], q[0], ra[0], st[0])
     lane.integrator_deg, lane.order_deg = rec_int[0], rec_order[0]  # the trim's frame seeds the replay
     orders, integrators, modes = [rec_order[0]], [rec_int[0]], [lane.mode]
@@ -308,7 +322,7 @@ def attribute(column: Callable[[str], np.ndarray], trip_time_s: float, scenario:
         return int(np.any([arrays[f"com_{s}"][w0: w1 + 1] != arrays[f"mon_{s}"][w0: w1 + 1] for s in samples],
                           axis=0).sum())
 
-    def from_window(samples: dict[str, list], state: tuple = mon_state, cls: type[Lane] = Lane,
+    def from_window(samples: dict[str, list], state: LaneState = mon_state, cls: type[Lane] = Lane,
                     forced: list | None = None) -> list[float]:
         lane = _lane(pm, frame_s, state, cls)
         if forced is not None:
@@ -322,15 +336,15 @@ def attribute(column: Callable[[str], np.ndarray], trip_time_s: float, scenario:
         s = share(from_window({**mon, **{x: com[x] for x in subs}}))
         causes.append(Cause(key, s, f"{what} sampled {delay_ms:.2g} ms apart: {_pct(s)}", differing(*subs)))
 
-    gap = com_state[1] - mon_state[1]
-    s = share(from_window(mon, state=(mon_state[0], com_state[1], *mon_state[2:])))
+    gap = com_state.integrator_deg - mon_state.integrator_deg
+    s = share(from_window(mon, state=mon_state._replace(integrator_deg=com_state.integrator_deg)))
     causes.append(Cause("state:integrator", s, f"integrator gap {abs(gap):.2g} deg at the window's start: {_pct(s)}",
                         window_frames))
 
     forced = [Mode(int(m)) for m in col["com_mode"][w0: w1 + 1]]
     # COM's mode, flare bias, flare time and counters before the window, MON's integrator and order:
     # the forced sequence then changes mode, and resets the bias and time, exactly where COM did.
-    modes_state = (com_state[0], mon_state[1], mon_state[2], *com_state[3:])
+    modes_state = com_state._replace(integrator_deg=mon_state.integrator_deg, order_deg=mon_state.order_deg)
     s = share(from_window(mon, state=modes_state, cls=_ForcedModes, forced=forced))
     cm, mm = arrays["com_mode"][w0: w1 + 1], arrays["mon_mode"][w0: w1 + 1]
     diff = cm != mm
