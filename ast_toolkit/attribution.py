@@ -225,18 +225,20 @@ def _replay(col: dict[str, list], arrays: dict[str, np.ndarray], name: str, para
     lane = Lane(params, frame_s)
     lane.reset(_trim_estimate(col, name, params, frame_s))
     step = lane.step
-    kept = _snapshot(lane)
     step(u[0], q[0], ra[0], st[0])
     lane.integrator_deg, lane.order_deg = rec_int[0], rec_order[0]  # the trim's frame seeds the replay
     orders, integrators, modes = [rec_order[0]], [rec_int[0]], [lane.mode]
-    for k in range(1, last + 1):
-        if k == keep:
-            kept = _snapshot(lane)
-        orders.append(step(u[k], q[k], ra[k], st[k]))
-        integrators.append(lane.integrator_deg)
-        modes.append(lane.mode)
-    if keep > last:
-        kept = _snapshot(lane)
+    add_order, add_integrator, add_mode = orders.append, integrators.append, modes.append
+
+    def run(frames: range) -> None:
+        for k in frames:
+            add_order(step(u[k], q[k], ra[k], st[k]))
+            add_integrator(lane.integrator_deg)
+            add_mode(lane.mode)
+
+    run(range(1, min(keep, last + 1)))
+    kept = _snapshot(lane)
+    run(range(max(keep, 1), last + 1))
     bad = ((np.asarray(orders) != rec_order[: last + 1]) | (np.asarray(integrators) != rec_int[: last + 1])
            | (np.asarray(modes, dtype=float) != rec_mode[: last + 1]))
     if bad.any():
