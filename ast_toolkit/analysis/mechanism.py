@@ -48,7 +48,7 @@ from ast_toolkit.attribution import BOUNCE, HIGH_FREQUENCY, INTEGRATOR, OTHER, R
 from ast_toolkit.mechanism_facts import ATTRIBUTION_COLUMNS, TripFacts, facts_from_row, trip_facts
 from ast_toolkit.scenario import Scenario
 
-#: The named mechanisms (a parameter cause is ``dissimilar lanes: MON <name>``, see :data:`DISSIMILAR`).
+#: The named mechanisms (a parameter cause is ``dissimilar lanes: MON <name>``, :data:`ast_toolkit.attribution.DISSIMILAR`).
 MECHANISMS = (HIGH_FREQUENCY, INTEGRATOR, BOUNCE, OTHER)
 __all__ = ["ATTRIBUTION_COLUMNS", "BOUNCE", "FAILURE_ORACLES", "HIGH_FREQUENCY", "INTEGRATOR", "MECHANISMS", "OTHER",
            "Finding", "MissingFacts", "attribution_row", "classify", "classify_row", "decide", "first_failure",
