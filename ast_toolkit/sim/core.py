@@ -2,7 +2,8 @@
 
 :class:`LandingSim` is stepped one 10 ms frame at a time with an adversary action; the gymnasium
 environment is a thin shell over it, and :func:`rollout` is the fast path campaigns use. No physics
-or lane code lives anywhere else.
+lives anywhere else; the lane law it runs is :mod:`ast_toolkit.lanes` (pure, so the attribution can
+re-run a lane offline).
 
 Timing inside frame k (``t_k = k * frame_s``, ``dt`` = the MON delay chosen by the action):
 
