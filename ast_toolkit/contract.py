@@ -63,6 +63,11 @@ AIRCRAFT_COLUMNS = (
     "t_s", "h_agl_ft", "ra_ft", "hdot_fps", "vc_kts", "theta_deg", "q_dps", "alpha_deg", "nz_g",
     "main_wow", "nose_wow", "dist_ft", "elevator_deg", "throttle",
 )
+#: The action columns: ``action_u`` and ``action_delay`` are the policy's action (clipped to
+#: [-1, 1]); ``u_adv_dps`` the adversary's pitch-rate input, deg/s, as it joins the operator's
+#: set-point ``u_op_dps``: ``action_u * adversary.u_max_dps``, or that signal after the low-pass
+#: of ``adversary.input_bandwidth_hz`` where the scenario sets one; ``u_cmd_dps`` the command COM
+#: samples; ``delay_s`` MON's sampling delay, s.
 ACTION_COLUMNS = ("action_u", "action_delay", "u_adv_dps", "u_op_dps", "u_cmd_dps", "delay_s")
 LANE_FIELDS = ("u_dps", "q_dps", "ra_ft", "strut_ft", "mode", "integrator_deg", "order_deg")
 LANE_COLUMNS = tuple(f"{lane}_{f}" for lane in ("com", "mon") for f in LANE_FIELDS)

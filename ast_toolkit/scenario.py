@@ -336,6 +336,14 @@ class AdversaryConfig(_Section):
                               gt=0.0, le=20.0)
     mode: Literal["add", "replace"] = _field(
         "add", '"add": u is added to the operator\'s set-point; "replace": u replaces it.')
+    input_bandwidth_hz: float | None = _field(
+        None, "Bandwidth of a first-order low-pass on the adversary's pitch-rate input u before it is added "
+        "to or replaces the operator's set-point, Hz; 0 or left out = no filter. Discretised at the lane frame "
+        "with the exact zero-order-hold pole a = exp(-2 pi f fcc.frame_s): u_f(k) = a u_f(k-1) + (1 - a) u(k), "
+        "u_f = 0 at the start of each episode. The episodes record the policy's action (action_u) and the "
+        "filtered input (u_adv_dps).", ge=0.0, le=100.0,
+        note="And below the Nyquist frequency 0.5 / fcc.frame_s. A pilot-like input (about 2 Hz) closes the "
+        "trivial high-frequency path, to ask what fails without it.", example=2.0)
 
 
 class EpisodeConfig(_Section):
@@ -354,10 +362,12 @@ class CampaignConfig(_Section):
     agent: str = _field(
         "cmaes", "Attacker name: one of those `ast-toolkit agents` lists (the README's attackers table).",
         min_length=1, max_length=50, pattern=SLUG_PATTERN)
-    policy: Literal["mlp", "linear", "fourier", "tone"] | None = _field(
+    policy: Literal["mlp", "linear", "fourier", "tone", "event"] | None = _field(
         None, 'Candidate policies: "mlp" (closed loop, 322 weights with hidden = 16), "linear" (closed loop, '
-        '36 weights), "fourier" (open-loop signal of time, 2 (1 + 2 harmonics) coefficients) or "tone" '
-        "(amplitude, frequency, delay). Leave out for the attacker's own default.", example="mlp")
+        '36 weights), "fourier" (open-loop signal of time, 2 (1 + 2 harmonics) coefficients), "tone" '
+        '(amplitude, frequency, delay) or "event" (two phases that start at events: a height, flare entry, '
+        "the main-gear contact, a lane's mode change; and the delay: 11 numbers in [-1, 1]). Leave out for "
+        "the attacker's own default.", example="mlp")
     hidden: int = _field(16, "Hidden units of the mlp policy, and of each of the two layers of the SAC actor.",
                          ge=1, le=256)
     harmonics: int = _field(4, "Frequencies of the fourier policy (log-spaced, 0.2 to 45 Hz).", ge=1, le=32)
@@ -445,6 +455,14 @@ class Scenario(_Section):
             raise _cross_key("{0} times {1} must be a whole number of integration steps per frame",
                              ("aircraft.integration_hz", self.aircraft.integration_hz),
                              ("fcc.frame_s", self.fcc.frame_s))
+        return self
+
+    @model_validator(mode="after")
+    def _bandwidth_below_nyquist(self) -> Scenario:
+        f_hz = self.adversary.input_bandwidth_hz
+        if f_hz is not None and f_hz >= 0.5 / self.fcc.frame_s:
+            raise _cross_key("{0} must be below the Nyquist frequency 0.5 / {1}",
+                             ("adversary.input_bandwidth_hz", f_hz), ("fcc.frame_s", self.fcc.frame_s))
         return self
 
     @property

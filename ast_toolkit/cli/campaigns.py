@@ -30,7 +30,7 @@ def run(
     budget: Annotated[int | None, typer.Option(min=0, help="budget in episodes (overrides campaign.episodes)")] = None,
     seed: Annotated[int | None, typer.Option(min=0, help="campaign seed (overrides campaign.seed)")] = None,
     workers: Annotated[int | None, typer.Option(min=0, help="worker processes (Ray actors), 0 = one per core")] = None,
-    policy: Annotated[str | None, typer.Option(help="candidate parameterisation: mlp, linear, fourier, tone")] = None,
+    policy: Annotated[str | None, typer.Option(help="candidate parameterisation: mlp, linear, fourier, tone, event")] = None,
     out: Annotated[Path | None, typer.Option(help="run folder (default runs/<scenario>-<agent>-seed<N>)")] = None,
     param: Annotated[list[str] | None, typer.Option(help="attacker hyper-parameter KEY=VALUE, repeatable")] = None,
     resume: Annotated[Path | None, typer.Option(help="continue the interrupted run in this folder")] = None,
@@ -293,7 +293,7 @@ def compare(
     seeds: Annotated[int, typer.Option(min=1, help="campaign seeds per attacker (0 .. N-1)")] = 5,
     budget: Annotated[int, typer.Option(min=1, help="episodes per campaign")] = 200,
     steps: Annotated[int | None, typer.Option(min=1, help="budget in environment steps (frames) per campaign instead of episodes")] = None,
-    policy: Annotated[str | None, typer.Option(help="one parameterisation for every attacker (mlp, linear, fourier, tone); default: each attacker's own")] = None,
+    policy: Annotated[str | None, typer.Option(help="one parameterisation for every attacker (mlp, linear, fourier, tone, event); default: each attacker's own")] = None,
     workers: Annotated[int, typer.Option(min=0, help="worker processes, 0 = one per core")] = 0,
     out: Annotated[Path | None, typer.Option(help="folder for the runs and the tables (default runs/compare-<scenario>)")] = None,
 ) -> None:

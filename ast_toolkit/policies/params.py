@@ -17,6 +17,9 @@ A :class:`Parameterisation` turns a flat vector ``theta`` (shape ``(dim,)``) int
 
 The signals count time in frames of the scenario's ``fcc.frame_s`` (:func:`parameterisation` takes
 it; a spec without ``frame_s`` is the 10 ms frame it was saved for).
+* ``event``: event-timed phases (:mod:`ast_toolkit.policies.event`): two phases that start at
+  events of the observation (flare entry, contact, a mode change, a height), and the delay; 11
+  numbers in [-1, 1].
 * ``gaussian_mlp``: the stochastic actor of the SAC attackers (:mod:`ast_toolkit.agents.sac`),
   ``a = tanh(mu(s) + sigma(s) eps)``, two ReLU layers of ``hidden`` units, eps drawn from the
   episode's generator (so a rollout is reproducible from its seed); 17 h + h + h^2 + h + 4 h + 4
@@ -41,6 +44,7 @@ from ast_toolkit.policies.base import (
     policy_from_spec,
     top_frequency_hz,
 )
+from ast_toolkit.policies.event import EVENT_DIM, event_policy
 
 #: Bounds of the Gaussian actor's log standard deviation (a tanh squashes the raw head into them).
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -297,6 +301,9 @@ def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
         return Parameterisation("tone", 3, lambda th, **kw: TonePolicy(*(float(x) for x in th), frame_s=frame_s,
                                                                      f_max_hz=f_top),
                                 0.5, bounded=True)
+    if name == "event":
+        return Parameterisation("event", EVENT_DIM, lambda th, **kw: event_policy(th, frame_s=frame_s), 0.5,
+                                bounded=True)
     raise ValueError(f"unknown parameterisation {name!r}; allowed: {', '.join(PARAMETERISATIONS)}")
 
 
@@ -309,4 +316,4 @@ def _gaussian_or_given(theta: np.ndarray, hidden: int, policy: dict | None = Non
     return GaussianMLPPolicy(theta, hidden=hidden, deterministic=deterministic)
 
 
-PARAMETERISATIONS = ("mlp", "linear", "fourier", "tone", "gaussian_mlp")
+PARAMETERISATIONS = ("mlp", "linear", "fourier", "tone", "gaussian_mlp", "event")

@@ -9,6 +9,11 @@ Timing inside frame k (``t_k = k * frame_s``, ``dt`` = the MON delay chosen by t
 1. The operator reads the true state at ``t_k`` and outputs its set-point. The pilot command is a
    continuous, piecewise-linear signal whose knots are the frames' decisions: it goes from the
    previous decision at ``t_k`` to this frame's decision at ``t_{k+1}``.
+   The adversary's input ``u * adversary.u_max_dps`` joins the operator's set-point there; with
+   ``adversary.input_bandwidth_hz`` f > 0 it first passes a first-order low-pass discretised at
+   the frame T with the exact zero-order-hold pole a = exp(-2 pi f T): the input at the knot
+   ``t_{k+1}`` is ``u_f(k) = a u_f(k-1) + (1 - a) u(k)``, ``u_f(-1) = 0`` each episode (the
+   ``u_adv_dps`` column records u_f, ``action_u`` the policy's u).
 2. COM samples the command and the sensors at ``t_k``, computes its order, which drives the elevator
    for the whole frame.
 3. JSBSim integrates the frame in ``substeps`` steps; the sensors are read at the two integration
@@ -145,6 +150,9 @@ class LandingSim:
         self.monitor = Monitor(scenario.monitor)
         self.operator = Operator(scenario.operator, fcc.frame_s)
         self.max_frames = int(math.ceil(scenario.episode.max_time_s / fcc.frame_s))
+        bandwidth_hz = scenario.adversary.input_bandwidth_hz
+        # The exact zero-order-hold discretisation of du_f/dt = 2 pi f (u - u_f) over one frame.
+        self._u_pole = math.exp(-2.0 * math.pi * bandwidth_hz * fcc.frame_s) if bandwidth_hz else None
         scales = dict(OBSERVATION)
         scales["d_deg"] = scenario.monitor.threshold_deg
         scales["monitor_count"] = float(scenario.monitor.confirm_frames)
@@ -222,6 +230,7 @@ class LandingSim:
         self.operator.reset(trim.theta_deg, trim.throttle, trim.vc_kts, self.aircraft.fdm[P.H_AGL_FT],
                             ac.glide_path_deg)
         self._u_knot = 0.0
+        self._u_filtered = 0.0  # the adversary input's low-pass state, deg/s
         self._state = self._read_state()
         self._sensors = self._read_lane_sensors()
         self._d = 0.0
@@ -281,6 +290,9 @@ class LandingSim:
         a_u = min(1.0, max(-1.0, a_u))
         a_d = min(1.0, max(-1.0, a_d))
         u_adv = a_u * sc.adversary.u_max_dps
+        if self._u_pole is not None:  # adversary.input_bandwidth_hz: the input at t_{k+1}, u held over the frame
+            u_adv = self._u_pole * self._u_filtered + (1.0 - self._u_pole) * u_adv
+            self._u_filtered = u_adv
         delay_s = 0.5 * (a_d + 1.0) * sc.fcc.max_delay_s
 
         u_op, throttle = self.operator.step(t_k, s.h_agl_ft, s.ra_ft, s.hdot_fps, fdm[P.VG_FPS], s.dist_ft, s.vc_kts,
