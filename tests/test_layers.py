@@ -194,13 +194,13 @@ def test_the_policy_registry_is_full_from_the_base_module_alone_with_no_lazy_imp
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=PACKAGE_ROOT.parent)
     assert out.returncode == 0, out.stderr
     defined = {}
-    for module in ("attacks", "nominal", "params"):
+    for module in ("attacks", "event", "nominal", "params"):
         tree = ast.parse((PACKAGE_ROOT / "policies" / f"{module}.py").read_text())
         for cls in (n for n in tree.body if isinstance(n, ast.ClassDef)):
             for stmt in cls.body:
                 if isinstance(stmt, ast.Assign) and [t.id for t in stmt.targets if isinstance(t, ast.Name)] == ["kind"]:
                     defined[stmt.value.value] = f"ast_toolkit.policies.{module}"
-    assert len(defined) == 13 and json.loads(out.stdout) == defined
+    assert len(defined) == 14 and json.loads(out.stdout) == defined
 
 
 def test_the_trace_package_imports_nothing_of_the_simulator():
