@@ -163,7 +163,7 @@ def test_the_policies_depend_on_the_contract_and_the_file_codec_only():
     graph = import_graph()
     assert graph["ast_toolkit.fileio"] == set()
     policies = {m for m in graph if m == "ast_toolkit.policies" or m.startswith("ast_toolkit.policies.")}
-    assert policies == {"ast_toolkit.policies", *(f"ast_toolkit.policies.{m}" for m in ("attacks", "base", "nominal", "params"))}
+    assert policies == {"ast_toolkit.policies", *(f"ast_toolkit.policies.{m}" for m in ("attacks", "base", "event", "nominal", "params"))}
     for m in sorted(policies):
         assert graph[m] <= policies | {"ast_toolkit.contract", "ast_toolkit.fileio"}, (m, graph[m] - policies)
 
