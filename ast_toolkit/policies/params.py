@@ -14,12 +14,12 @@ A :class:`Parameterisation` turns a flat vector ``theta`` (shape ``(dim,)``) int
   2 (1 + 2 harmonics) coefficients.
 * ``tone``: a three-number signal for grid search: amplitude, frequency (log scale, 0.1 Hz to the
   same top frequency) and delay, each in [-1, 1], ``u(t) = amplitude * sin(2 pi f t)``.
-
-The signals count time in frames of the scenario's ``fcc.frame_s`` (:func:`parameterisation` takes
-it; a spec without ``frame_s`` is the 10 ms frame it was saved for).
 * ``event``: event-timed phases (:mod:`ast_toolkit.policies.event`): two phases that start at
   events of the observation (flare entry, contact, a mode change, a height), and the delay; 11
   numbers in [-1, 1].
+
+The signals count time in frames of the scenario's ``fcc.frame_s`` (:func:`parameterisation` takes
+it; a spec without ``frame_s`` is the 10 ms frame it was saved for).
 * ``gaussian_mlp``: the stochastic actor of the SAC attackers (:mod:`ast_toolkit.agents.sac`),
   ``a = tanh(mu(s) + sigma(s) eps)``, two ReLU layers of ``hidden`` units, eps drawn from the
   episode's generator (so a rollout is reproducible from its seed); 17 h + h + h^2 + h + 4 h + 4
