@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from ast_toolkit.campaign import Campaign
 from ast_toolkit.contract import Mode
 from ast_toolkit.mechanism_facts import trip_facts
 from ast_toolkit.policies import PolicySpecError, policy_from_spec
@@ -21,7 +22,7 @@ from ast_toolkit.policies.params import PARAMETERISATIONS, parameterisation
 from ast_toolkit.sim.core import rollout
 
 
-def test_the_mapping_spans_the_documented_ranges():
+def test_the_mapping_spans_the_documented_ranges(scenario):
     lo, hi = decode(-np.ones(EVENT_DIM)), decode(np.ones(EVENT_DIM))
     assert lo == ([{"trigger": "height", "height_ft": 0.0, "offset_s": 0.0, "u": -1.0, "duration_s": 0.0}] * 2, -1.0)
     assert hi == ([{"trigger": "mon_mode", "height_ft": 100.0, "offset_s": 3.0, "u": 1.0, "duration_s": 4.0}] * 2, 1.0)
@@ -36,6 +37,10 @@ def test_the_mapping_spans_the_documented_ranges():
     space = parameterisation("event", frame_s=0.02)
     assert "event" in PARAMETERISATIONS and space.dim == EVENT_DIM == 11 and space.bounded
     assert space.make(np.zeros(EVENT_DIM)).frame_s == 0.02
+    # A campaign of campaign.policy = "event" searches it on the scenario's frame.
+    slow = scenario.with_updates({"fcc.frame_s": 0.02, "campaign.policy": "event"})
+    campaign_space = Campaign(slow, "unused")._space()
+    assert campaign_space.name == "event" and campaign_space.make(np.zeros(EVENT_DIM)).frame_s == 0.02
     with pytest.raises(ValueError, match="11 entries"):
         decode(np.zeros(10))
 
