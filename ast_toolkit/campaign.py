@@ -350,8 +350,8 @@ class Campaign:
         candidates = agent.ask()
         specs = [space.make(cand.theta, **cand.extra).spec() for cand in candidates]
         tasks = [
-            Task(self.next_index + j, episode_seed(c.seed, self.next_index + j), spec, agent.wants_obs_stats,
-                 agent.wants_transitions)
+            Task(self.next_index + j, episode_seed(c.seed, self.next_index + j) if candidates[j].seed is None
+                 else candidates[j].seed, spec, agent.wants_obs_stats, agent.wants_transitions)
             for j, spec in enumerate(specs)
         ]
         outcomes = evaluator.map(tasks, on_episode) if on_episode is not None else evaluator.map(tasks)

@@ -107,7 +107,9 @@ def test_a_bad_hyper_parameter_is_named(name):
 # NS-ES does not climb the fitness (it climbs novelty): it has its own test below. The RL attackers
 # (SAC and RAMP) learn from per-frame rewards, not from a parameter vector's fitness, and fly their
 # own actor, not BOX: their quadratic (the best action of a one-step problem) is in tests/test_rl.py.
-@pytest.mark.parametrize("name", [n for n in NAMES if n != "ns_es" and not issubclass(AGENTS[n], SAC)])
+# Go-Explore explores the states it observes and draws its segments uniformly, it climbs no fitness of
+# theta: its own tests are in tests/test_go_explore.py.
+@pytest.mark.parametrize("name", [n for n in NAMES if n not in ("ns_es", "go_explore") and not issubclass(AGENTS[n], SAC)])
 def test_finds_the_optimum_of_a_quadratic(name):
     agent = make_agent(name, {}, BOX, 0)
     for _ in range(150):

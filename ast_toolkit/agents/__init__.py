@@ -16,6 +16,7 @@ from ast_toolkit.agents import (  # noqa: F401  (each registers itself in AGENTS
     curiosity_es,
     es,
     fd,
+    go_explore,
     grid,
     leads,
     map_elites,

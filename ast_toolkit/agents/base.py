@@ -42,11 +42,14 @@ class Candidate:
 
     ``group`` labels candidates that belong together (LEADS: the skill that proposed it, ``"skill-3"``);
     the campaign keeps and traces each group's best episode besides the overall best ones.
+    ``seed``: the episode seed to fly it with (the branching search returns to a cell with the seed of
+    the episode that reached it); None: the campaign's ``episode_seed(campaign seed, index)``.
     """
 
     theta: np.ndarray
     extra: dict[str, Any] = field(default_factory=dict)
     group: str | None = None
+    seed: int | None = None
 
 
 @dataclass(frozen=True)

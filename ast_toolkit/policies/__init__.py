@@ -6,13 +6,14 @@ One layer over :mod:`ast_toolkit.contract`, importing nothing else of the packag
   :func:`policy_from_spec`, the registry :data:`POLICIES`) and the frame's Nyquist helpers;
 * :mod:`~ast_toolkit.policies.nominal`: :class:`ConstantPolicy` and :data:`NOMINAL`;
 * :mod:`~ast_toolkit.policies.attacks`: the scripted attacks (:data:`ATTACKS`);
-* :mod:`~ast_toolkit.policies.params`: the parameterisations, a flat vector theta to a policy.
+* :mod:`~ast_toolkit.policies.params`: the parameterisations, a flat vector theta to a policy;
+* :mod:`~ast_toolkit.policies.branch`: the branching search's open-loop chains of sticky segments.
 
 Each module registers its classes in :data:`POLICIES` as they are defined; importing the package
 imports all of them, so :func:`policy_from_spec` knows every kind.
 """
 
-from ast_toolkit.policies import attacks, base, nominal, params
+from ast_toolkit.policies import attacks, base, branch, nominal, params
 from ast_toolkit.policies.base import POLICIES, Policy, PolicySpecError, policy_from_spec
 from ast_toolkit.policies.nominal import NOMINAL, ConstantPolicy
 
@@ -24,6 +25,7 @@ __all__ = [
     "PolicySpecError",
     "attacks",
     "base",
+    "branch",
     "nominal",
     "params",
     "policy_from_spec",

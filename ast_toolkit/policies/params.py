@@ -41,6 +41,7 @@ from ast_toolkit.policies.base import (
     policy_from_spec,
     top_frequency_hz,
 )
+from ast_toolkit.policies.branch import branch_parameterisation
 
 #: Bounds of the Gaussian actor's log standard deviation (a tanh squashes the raw head into them).
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -297,6 +298,8 @@ def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
         return Parameterisation("tone", 3, lambda th, **kw: TonePolicy(*(float(x) for x in th), frame_s=frame_s,
                                                                      f_max_hz=f_top),
                                 0.5, bounded=True)
+    if name == "branch":  # the branching search's chains of segments (ast_toolkit.policies.branch)
+        return branch_parameterisation(frame_s)
     raise ValueError(f"unknown parameterisation {name!r}; allowed: {', '.join(PARAMETERISATIONS)}")
 
 
@@ -309,4 +312,4 @@ def _gaussian_or_given(theta: np.ndarray, hidden: int, policy: dict | None = Non
     return GaussianMLPPolicy(theta, hidden=hidden, deterministic=deterministic)
 
 
-PARAMETERISATIONS = ("mlp", "linear", "fourier", "tone", "gaussian_mlp")
+PARAMETERISATIONS = ("mlp", "linear", "fourier", "tone", "gaussian_mlp", "branch")
