@@ -163,7 +163,7 @@ def test_the_policies_depend_on_the_contract_and_the_file_codec_only():
     graph = import_graph()
     assert graph["ast_toolkit.fileio"] == set()
     policies = {m for m in graph if m == "ast_toolkit.policies" or m.startswith("ast_toolkit.policies.")}
-    assert policies == {"ast_toolkit.policies", *(f"ast_toolkit.policies.{m}" for m in ("attacks", "base", "nominal", "params"))}
+    assert policies == {"ast_toolkit.policies", *(f"ast_toolkit.policies.{m}" for m in ("attacks", "base", "branch", "nominal", "params"))}
     for m in sorted(policies):
         assert graph[m] <= policies | {"ast_toolkit.contract", "ast_toolkit.fileio"}, (m, graph[m] - policies)
 
@@ -183,7 +183,7 @@ def test_the_attackers_analysis_and_trace_reader_load_neither_jsbsim_nor_the_sim
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=PACKAGE_ROOT.parent)
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout.strip().splitlines()[-1])
-    assert len(got["attackers"]) == 14 and "ast_toolkit.agents.sac" in got["attackers"]
+    assert len(got["attackers"]) == 15 and "ast_toolkit.agents.sac" in got["attackers"]
     assert got["loaded"] == []
 
 
@@ -194,13 +194,13 @@ def test_the_policy_registry_is_full_from_the_base_module_alone_with_no_lazy_imp
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=PACKAGE_ROOT.parent)
     assert out.returncode == 0, out.stderr
     defined = {}
-    for module in ("attacks", "nominal", "params"):
+    for module in ("attacks", "branch", "nominal", "params"):
         tree = ast.parse((PACKAGE_ROOT / "policies" / f"{module}.py").read_text())
         for cls in (n for n in tree.body if isinstance(n, ast.ClassDef)):
             for stmt in cls.body:
                 if isinstance(stmt, ast.Assign) and [t.id for t in stmt.targets if isinstance(t, ast.Name)] == ["kind"]:
                     defined[stmt.value.value] = f"ast_toolkit.policies.{module}"
-    assert len(defined) == 13 and json.loads(out.stdout) == defined
+    assert len(defined) == 15 and json.loads(out.stdout) == defined
 
 
 def test_the_trace_package_imports_nothing_of_the_simulator():

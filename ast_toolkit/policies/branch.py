@@ -25,7 +25,8 @@ with the same episode seed returns exactly to the state at any frame before the 
 start: the branching search returns to a cell by keeping the segments that start before the cell's
 frame and appending a new one there (:func:`extend`).
 
-The ``branch`` parameterisation (:func:`branch_parameterisation`): theta is the new segment's five
+The ``branch`` parameterisation (:func:`branch_policy`, named in
+:func:`ast_toolkit.policies.params.parameterisation`): theta is the new segment's five
 shape numbers in [-1, 1]; a candidate's ``extra`` carries the rest, ``prefix`` (the rows kept),
 ``start``, ``seed`` and ``frames`` of the new segment. Without them theta is one segment from frame
 0 to the end, seed 0, so any attacker can search the segment shapes.
@@ -194,10 +195,3 @@ def branch_policy(theta: np.ndarray, frame_s: float = DEFAULT_FRAME_S, prefix: S
         raise ValueError(f"a branch segment has {len(SEGMENT_SHAPE)} shape numbers, got shape {shape.shape}")
     return BranchPolicy(extend(prefix, start, seed, frames, shape.tolist()), frame_s=frame_s)
 
-
-def branch_parameterisation(frame_s: float):
-    """The ``branch`` :class:`~ast_toolkit.policies.params.Parameterisation` (theta: one segment's shape)."""
-    from ast_toolkit.policies.params import Parameterisation  # params imports this module's caller
-
-    return Parameterisation("branch", len(SEGMENT_SHAPE), lambda th, **kw: branch_policy(th, frame_s, **kw), 0.5,
-                            bounded=True)

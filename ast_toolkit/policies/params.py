@@ -41,7 +41,7 @@ from ast_toolkit.policies.base import (
     policy_from_spec,
     top_frequency_hz,
 )
-from ast_toolkit.policies.branch import branch_parameterisation
+from ast_toolkit.policies.branch import SEGMENT_SHAPE, branch_policy
 
 #: Bounds of the Gaussian actor's log standard deviation (a tanh squashes the raw head into them).
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -299,7 +299,8 @@ def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
                                                                      f_max_hz=f_top),
                                 0.5, bounded=True)
     if name == "branch":  # the branching search's chains of segments (ast_toolkit.policies.branch)
-        return branch_parameterisation(frame_s)
+        return Parameterisation("branch", len(SEGMENT_SHAPE), lambda th, **kw: branch_policy(th, frame_s, **kw), 0.5,
+                                bounded=True)
     raise ValueError(f"unknown parameterisation {name!r}; allowed: {', '.join(PARAMETERISATIONS)}")
 
 
