@@ -161,7 +161,8 @@ class GoExplore(Agent):
         return self._chains[flight]
 
     def _prefix(self, flight: int, cut: int) -> list[list[float]]:
-        return [r for r in self.chain(flight) if r[0] < cut]
+        """The rows of flight ``flight``'s chain that start before frame ``cut`` (copies)."""
+        return [list(r) for r in self.chain(flight) if r[0] < cut]
 
     def selectable(self) -> list[str]:
         """Keys of the cells that can be chosen (not terminal, chain not at ``max_depth``)."""
@@ -181,7 +182,7 @@ class GoExplore(Agent):
     def _ask(self) -> list[Candidate]:
         c = self.config
         keys = self.selectable()
-        n_root = c.population if not keys else int(round(c.root_fraction * c.population))
+        n_root = c.population if not keys else int(round(c.root_fraction * c.population))  # half to even
         picks: list[str | None] = [None] * n_root
         if c.population > n_root:
             w = self.weights(keys)
