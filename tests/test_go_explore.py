@@ -1,11 +1,12 @@
 """The branching search (Go-Explore) and its open-loop branch policies, against the real JSBSim."""
 
+import csv
 import json
 
 import numpy as np
 import pytest
 
-from ast_toolkit.agents import make_agent
+from ast_toolkit.agents import AgentError, make_agent
 from ast_toolkit.agents.base import Result
 from ast_toolkit.agents.go_explore import CHOSEN, CUT, FLIGHT, LEVEL, SEEN
 from ast_toolkit.campaign import Campaign
@@ -16,7 +17,9 @@ from ast_toolkit.policies.branch import BranchPolicy, StickyPolicy, p_keep
 from ast_toolkit.policies.params import parameterisation
 from ast_toolkit.scenario import scenario_from_dict
 from ast_toolkit.sim.core import rollout
+from ast_toolkit.sim.replay import replay_trace
 from ast_toolkit.tasks import Task, run_task
+from ast_toolkit.traces import read_trace
 
 # A short approach (200 ft, about 20 s), with dispersion on: the episode seed changes the start.
 SHORT = scenario_from_dict({"name": "short", "aircraft": {"h_agl_ft": 200.0}, "dispersion": {"h_sd_ft": 20.0}})
@@ -168,6 +171,13 @@ def test_an_invalid_result_enters_no_cell_and_counts_no_visit(explored):
     assert all(after[k][SEEN] == v[SEEN] and after[k][CUT] == v[CUT] for k, v in json.loads(before).items())
 
 
+def test_go_explore_refuses_a_policy_that_cannot_return():
+    with pytest.raises(AgentError, match="flies the branch parameterisation.*not 'fourier'"):
+        make_agent("go_explore", {}, parameterisation("fourier"), 0)
+    with pytest.raises(AgentError, match=r"campaign\.params\.d_edges"):
+        make_agent("go_explore", {"d_edges": [0.5, 0.25]}, parameterisation("branch"), 0)
+
+
 def test_a_chain_stays_small_and_bounded_after_many_returns():
     """Synthetic observations (a descent whose d grows with time): the returns go deeper, never past
     max_depth, and every candidate's spec stays about 60 bytes a segment."""
@@ -206,6 +216,10 @@ def test_a_short_campaign_on_the_default_scenario_trips_the_monitor(tmp_path):
     again = rollout(policy_from_spec(line["policy"]), sc, line["seed"])
     assert again.oracles["monitor_trip"].time_s == pytest.approx(info["first_trip"]["time_s"])
     assert len(json.dumps(line["policy"])) < 60 * 24 + 200
+    # And its trace re-flies bit for bit from the file alone (`ast-toolkit replay`).
+    with open(tmp_path / "run" / "episodes.csv", newline="") as f:
+        traced = [r["trace"] for r in csv.DictReader(f) if r["monitor_trip_s"] and r["trace"]]
+    assert traced and replay_trace(read_trace(tmp_path / "run" / traced[0])).identical
 
 
 def test_a_resumed_campaign_asks_what_an_uninterrupted_one_asks(tmp_path):

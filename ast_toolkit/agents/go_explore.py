@@ -48,7 +48,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import Field, field_validator
 
-from ast_toolkit.agents.base import Agent, AgentConfig, Candidate, Result, register
+from ast_toolkit.agents.base import Agent, AgentConfig, AgentError, Candidate, Result, register
 from ast_toolkit.contract import OBSERVATION
 from ast_toolkit.policies.branch import extend
 
@@ -111,6 +111,9 @@ class GoExplore(Agent):
 
     def __init__(self, params, space, rng):
         super().__init__(params, space, rng)
+        if space.name != "branch":  # a return is a chain of segments: no other policy can replay one
+            raise AgentError(f"attacker {self.name!r} flies the branch parameterisation (leave campaign.policy out), "
+                             f"not {space.name!r}")
         c = self.config
         self._edges = (c.height_edges_ft, c.hdot_edges_fps, (0.5,), (0.5, 1.5), (0.5, 1.5), c.d_edges,
                        c.gap_edges_deg, c.count_edges)
