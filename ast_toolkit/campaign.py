@@ -2,8 +2,9 @@
 
 A generation is: ``agent.ask()`` -> one policy per candidate -> rollouts (the evaluator) ->
 fitness -> ``agent.tell()`` -> the run folder updated. Candidate number i of the campaign (counted
-from 0 over all generations) flies episode seed ``episode_seed(campaign seed, i)``, so the results
-do not depend on the number of workers or the order they finish in.
+from 0 over all generations) flies episode seed ``episode_seed(campaign seed, i)``, unless the
+candidate carries its own seed (``Candidate.seed``: Go-Explore's returns fly the seed of the episode
+they return into), so the results do not depend on the number of workers or the order they finish in.
 
 The run folder is :mod:`ast_toolkit.runfolder`'s (its files, schemas and version); every file is
 written atomically, so an interruption at any moment leaves it consistent, and ``--resume``
@@ -351,8 +352,8 @@ class Campaign:
         candidates = agent.ask()
         specs = [space.make(cand.theta, **cand.extra).spec() for cand in candidates]
         tasks = [
-            Task(self.next_index + j, episode_seed(c.seed, self.next_index + j), spec, agent.wants_obs_stats,
-                 agent.wants_transitions)
+            Task(self.next_index + j, episode_seed(c.seed, self.next_index + j) if candidates[j].seed is None
+                 else candidates[j].seed, spec, agent.wants_obs_stats, agent.wants_transitions)
             for j, spec in enumerate(specs)
         ]
         outcomes = evaluator.map(tasks, on_episode) if on_episode is not None else evaluator.map(tasks)

@@ -44,6 +44,7 @@ from ast_toolkit.policies.base import (
     policy_from_spec,
     top_frequency_hz,
 )
+from ast_toolkit.policies.branch import SEGMENT_SHAPE, branch_policy
 from ast_toolkit.policies.event import EVENT_DIM, event_policy
 
 #: Bounds of the Gaussian actor's log standard deviation (a tanh squashes the raw head into them).
@@ -304,6 +305,9 @@ def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
     if name == "event":
         return Parameterisation("event", EVENT_DIM, lambda th, **kw: event_policy(th, frame_s=frame_s), 0.5,
                                 bounded=True)
+    if name == "branch":  # the branching search's chains of segments (ast_toolkit.policies.branch)
+        return Parameterisation("branch", len(SEGMENT_SHAPE), lambda th, **kw: branch_policy(th, frame_s, **kw), 0.5,
+                                bounded=True)
     raise ValueError(f"unknown parameterisation {name!r}; allowed: {', '.join(PARAMETERISATIONS)}")
 
 
@@ -316,4 +320,4 @@ def _gaussian_or_given(theta: np.ndarray, hidden: int, policy: dict | None = Non
     return GaussianMLPPolicy(theta, hidden=hidden, deterministic=deterministic)
 
 
-PARAMETERISATIONS = ("mlp", "linear", "fourier", "tone", "gaussian_mlp", "event")
+PARAMETERISATIONS = ("mlp", "linear", "fourier", "tone", "gaussian_mlp", "event", "branch")
