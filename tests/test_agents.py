@@ -50,7 +50,9 @@ def test_contract_ask_tell_order_and_shapes(name):
     with pytest.raises(CallOrderError, match="without calling ask"):
         agent.tell([])
     cands = agent.ask()
-    assert cands and all(c.theta.shape == (space.dim,) and c.theta.dtype == np.float64 for c in cands)
+    # A portfolio's candidate is a vector of its arm's parameterisation (named in its extra).
+    dims = [space.sub(c.extra["space"]).dim if space.sub else space.dim for c in cands]
+    assert cands and all(c.theta.shape == (n,) and c.theta.dtype == np.float64 for c, n in zip(cands, dims, strict=True))
     with pytest.raises(CallOrderError, match="twice"):
         agent.ask()
     with pytest.raises(ValueError, match="told"):
@@ -68,7 +70,7 @@ def test_same_seed_same_candidates_other_seed_other_candidates(name):
         agent = make_agent(name, {}, _space(name), seed)
         a, _ = _generation(agent)
         b, _ = _generation(agent)
-        return np.stack([c.theta for c in a + b])
+        return np.concatenate([c.theta for c in a + b])  # a portfolio's arms ask vectors of different sizes
 
     assert np.array_equal(first_two(3), first_two(3))
     if name != "grid" and name != "fd":  # the deterministic ones start from the same place
@@ -108,8 +110,10 @@ def test_a_bad_hyper_parameter_is_named(name):
 # (SAC and RAMP) learn from per-frame rewards, not from a parameter vector's fitness, and fly their
 # own actor, not BOX: their quadratic (the best action of a one-step problem) is in tests/test_rl.py.
 # Go-Explore explores the states it observes and draws its segments uniformly, it climbs no fitness of
-# theta: its own tests are in tests/test_go_explore.py.
-@pytest.mark.parametrize("name", [n for n in NAMES if n not in ("ns_es", "go_explore") and not issubclass(AGENTS[n], SAC)])
+# theta: its own tests are in tests/test_go_explore.py. The portfolio climbs nothing itself: it hands
+# generations to its arms (tests/test_portfolio.py), each tested here on its own.
+@pytest.mark.parametrize("name", [n for n in NAMES
+                                  if n not in ("ns_es", "go_explore", "portfolio") and not issubclass(AGENTS[n], SAC)])
 def test_finds_the_optimum_of_a_quadratic(name):
     agent = make_agent(name, {}, BOX, 0)
     for _ in range(150):

@@ -357,6 +357,7 @@ SMALL = {"random": {"population": 2}, "grid": {"population": 2, "points": 2}, "c
          "cmaes": {"population": 2}, "fd": {}, "ars": {"directions": 1}, "es": {"population": 2},
          "curiosity_es": {"population": 2}, "ns_es": {"population": 2}, "map_elites": {"population": 2},
          "cma_me": {"emitters": 1, "batch": 2}, "go_explore": {"population": 2},
+         "portfolio": {"arms": [{"agent": "random", "params": {"population": 2}}, {"agent": "cmaes"}]},
          "sac": {"episodes_per_generation": 2, "learning_starts": 0, "max_updates_per_generation": 5,
                  "critic_hidden": 32},
          "ramp_kl": {"episodes_per_generation": 1, "learning_starts": 0, "max_updates_per_generation": 5,

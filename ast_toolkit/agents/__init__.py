@@ -21,6 +21,7 @@ from ast_toolkit.agents import (  # noqa: F401  (each registers itself in AGENTS
     leads,
     map_elites,
     ns_es,
+    portfolio,
     ramp,
     random_search,
     sac,

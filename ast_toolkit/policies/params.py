@@ -263,6 +263,8 @@ class Parameterisation:
         init_scale: a natural standard deviation for initial populations.
         bounded: theta lives in [-1, 1]^dim (grid search needs a bounded space).
         hidden: units per hidden layer of a network parameterisation (0 for the signals).
+        sub: of the ``portfolio`` parameterisation only: ``sub(name)`` is the parameterisation
+            ``name`` with the same size settings (its arms search those); None for the others.
     """
 
     name: str
@@ -271,6 +273,7 @@ class Parameterisation:
     init_scale: float
     bounded: bool = False
     hidden: int = 0
+    sub: Callable[[str], Parameterisation] | None = None
 
 
 def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
@@ -308,7 +311,27 @@ def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
     if name == "branch":  # the branching search's chains of segments (ast_toolkit.policies.branch)
         return Parameterisation("branch", len(SEGMENT_SHAPE), lambda th, **kw: branch_policy(th, frame_s, **kw), 0.5,
                                 bounded=True)
+    if name == "portfolio":  # the portfolio attacker's arms, each on its own parameterisation
+        return _portfolio(hidden, harmonics, frame_s)
     raise ValueError(f"unknown parameterisation {name!r}; allowed: {', '.join(PARAMETERISATIONS)}")
+
+
+def _portfolio(hidden: int, harmonics: int, frame_s: float) -> Parameterisation:
+    """The ``portfolio`` parameterisation: a candidate names the parameterisation of its theta in its
+    extra ``space`` (``make(theta, space="fourier")``); ``sub(name)`` gives that parameterisation."""
+    spaces: dict[str, Parameterisation] = {}
+
+    def sub(name: str) -> Parameterisation:
+        if name == "portfolio":
+            raise ValueError("a portfolio's arm cannot itself be a portfolio")
+        if name not in spaces:
+            spaces[name] = parameterisation(name, hidden=hidden, harmonics=harmonics, frame_s=frame_s)
+        return spaces[name]
+
+    def make(theta: np.ndarray, space: str, **extra) -> Policy:
+        return sub(space).make(theta, **extra)
+
+    return Parameterisation("portfolio", 0, make, 0.0, sub=sub, hidden=hidden)
 
 
 def _gaussian_or_given(theta: np.ndarray, hidden: int, policy: dict | None = None,
@@ -320,4 +343,4 @@ def _gaussian_or_given(theta: np.ndarray, hidden: int, policy: dict | None = Non
     return GaussianMLPPolicy(theta, hidden=hidden, deterministic=deterministic)
 
 
-PARAMETERISATIONS = ("mlp", "linear", "fourier", "tone", "gaussian_mlp", "event", "branch")
+PARAMETERISATIONS = ("mlp", "linear", "fourier", "tone", "gaussian_mlp", "event", "branch", "portfolio")

@@ -1,0 +1,151 @@
+"""A portfolio of attackers that switches between them, generation by generation.
+
+No one search finds every mechanism: a search over signals of time (CMA-ES on ``fourier``)
+climbs d to the high-frequency and integrator trips within tens of episodes, but cannot express
+"pull at the contact"; the branching search (``go_explore``) stands at the contact and tries again,
+and finds the landing bounce, but spends its budget around the touchdown. The portfolio runs
+several attackers side by side, each on its own parameterisation and with its own state, and gives
+each generation to the arm that has used the least of its share of the episodes so far (ties: the
+first arm). So with two arms of share 1 each gets half of the budget, in alternating generations.
+
+Configuration (``[campaign.params]``)::
+
+    [[campaign.params.arms]]
+    agent = "go_explore"            # any attacker but portfolio
+    share = 1.0                     # its share of the episodes (relative)
+    [[campaign.params.arms]]
+    agent = "cmaes"
+    policy = "fourier"              # its parameterisation (default: the attacker's own)
+    params = { population = 12 }    # its hyper-parameters
+
+Each arm's candidates carry their parameterisation's name (``extra["space"]``) so the campaign's
+``portfolio`` parameterisation builds their policies, and the arm's name as their group (each arm's
+best episode is traced, the arm in the trace's metadata); their own seeds (Go-Explore's returns)
+pass through. Each arm learns from its own candidates' results only. The state is every arm's state;
+the arms' append-only histories (CMA-ES's, Go-Explore's flights) stay append-only, under keys
+``arm<i>.<key>``, so checkpoints do not grow with the campaign. Invalid results reach the arm that
+asked for them, which treats them as it does alone.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+from ast_toolkit.agents.base import AGENTS, Agent, AgentConfig, AgentError, Candidate, Result, register
+
+
+class ArmConfig(BaseModel):
+    """One arm of the portfolio."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    agent: str = Field(min_length=1)
+    """the attacker's name (any but portfolio)"""
+    policy: str | None = None
+    """its parameterisation; None = the attacker's default"""
+    params: dict[str, Any] = Field(default_factory=dict)
+    """its hyper-parameters"""
+    share: float = Field(1.0, gt=0.0, le=1000.0)
+    """its share of the episodes, relative to the other arms'"""
+
+
+def _default_arms() -> list[ArmConfig]:
+    return [ArmConfig(agent="go_explore"), ArmConfig(agent="cmaes", policy="fourier")]
+
+
+class PortfolioConfig(AgentConfig):
+    arms: list[ArmConfig] = Field(default_factory=_default_arms, min_length=1, max_length=16)
+    """the attackers, in order (default: go_explore and cmaes on fourier, equal shares)"""
+
+
+@register
+class Portfolio(Agent):
+    name = "portfolio"
+    Config = PortfolioConfig
+    default_policy = "portfolio"
+    DEGENERATE: ClassVar[dict | None] = None  # no step size of its own: its arms have theirs
+
+    def __init__(self, params, space, rng):
+        super().__init__(params, space, rng)
+        if space.sub is None:
+            raise AgentError(f"attacker {self.name!r} flies the portfolio parameterisation (leave campaign.policy "
+                             f"out; set each arm's policy in campaign.params.arms), not {space.name!r}")
+        self.arms: list[Agent] = []
+        self.spaces: list[str] = []
+        for i, arm in enumerate(self.config.arms):
+            where = f"campaign.params.arms[{i}]"
+            if arm.agent == self.name or arm.agent not in AGENTS:
+                allowed = ", ".join(sorted(n for n in AGENTS if n != self.name))
+                raise AgentError(f"attacker {self.name!r}: {where}.agent = {arm.agent!r}: allowed: {allowed}")
+            cls = AGENTS[arm.agent]
+            policy = arm.policy or cls.default_policy
+            try:
+                sub = space.sub(policy)
+            except ValueError as err:
+                raise AgentError(f"attacker {self.name!r}: {where}.policy = {policy!r}: {err}") from None
+            arm_rng = np.random.default_rng(np.random.SeedSequence([int(rng.integers(2**31 - 1)), i]))
+            try:
+                self.arms.append(cls(dict(arm.params), sub, arm_rng))
+            except AgentError as err:
+                raise AgentError(f"attacker {self.name!r}, {where}: {err}") from None
+            self.spaces.append(sub.name)
+        self.episodes = [0] * len(self.arms)
+        self.current = 0
+        self.append_only = tuple(f"arm{i}.{k}" for i, a in enumerate(self.arms) for k in a.append_only)
+
+    def _next_arm(self) -> int:
+        """The arm that has used the least of its share (ties: the first), among those not done."""
+        live = [i for i, a in enumerate(self.arms) if not a.done]
+        shares = [arm.share for arm in self.config.arms]
+        return min(live, key=lambda i: (self.episodes[i] / shares[i], i))
+
+    @property
+    def done(self) -> bool:
+        return all(a.done for a in self.arms)
+
+    @property
+    def wants_obs_stats(self) -> bool:
+        return self.arms[self.current].wants_obs_stats
+
+    @property
+    def wants_transitions(self) -> bool:
+        return self.arms[self.current].wants_transitions
+
+    def _ask(self) -> list[Candidate]:
+        i = self.current = self._next_arm()
+        label = self.config.arms[i].agent if [a.agent for a in self.config.arms].count(
+            self.config.arms[i].agent) == 1 else f"{self.config.arms[i].agent}-{i}"
+        return [Candidate(c.theta, {"space": self.spaces[i], **c.extra},
+                          group=label if c.group is None else f"{label}/{c.group}", seed=c.seed)
+                for c in self.arms[i].ask()]
+
+    def _tell(self, asked: list[Candidate], results: list[Result], fitness: np.ndarray) -> dict[str, float]:
+        i = self.current
+        self.episodes[i] += len(results)
+        metrics = self.arms[i].tell(results)
+        out = {f"portfolio/arm{i}/{k.split('/', 1)[-1]}": v for k, v in metrics.items()}
+        out["portfolio/arm"] = float(i)
+        return out
+
+    def _state(self) -> dict[str, Any]:
+        state: dict[str, Any] = {"episodes": list(self.episodes), "current": self.current, "arms": []}
+        for i, arm in enumerate(self.arms):
+            s = arm.state_dict()
+            inner = dict(s["agent"])
+            for key in arm.append_only:
+                state[f"arm{i}.{key}"] = inner.pop(key)
+            state["arms"].append({**s, "agent": inner})
+        return state
+
+    def _load(self, state: dict[str, Any]) -> None:
+        if len(state["arms"]) != len(self.arms):
+            raise AgentError(f"checkpoint has {len(state['arms'])} portfolio arms, the scenario {len(self.arms)}")
+        self.episodes = [int(n) for n in state["episodes"]]
+        self.current = int(state["current"])
+        for i, (arm, s) in enumerate(zip(self.arms, state["arms"], strict=True)):
+            inner = dict(s["agent"])
+            for key in arm.append_only:
+                inner[key] = state[f"arm{i}.{key}"]
+            arm.load_state_dict({**s, "agent": inner})

@@ -1,0 +1,130 @@
+"""The portfolio attacker: arms switched by their share of the episodes, each on its own
+parameterisation, learning from its own results; a resumed portfolio campaign asks what an
+uninterrupted one asks."""
+
+import json
+
+import numpy as np
+import pytest
+
+from ast_toolkit.agents import AgentError, make_agent
+from ast_toolkit.agents.base import Result
+from ast_toolkit.campaign import Campaign
+from ast_toolkit.evaluate import SerialEvaluator
+from ast_toolkit.policies import policy_from_spec
+from ast_toolkit.policies.params import parameterisation
+from ast_toolkit.scenario import scenario_from_dict
+
+SPACE = parameterisation("portfolio")
+SHORT = scenario_from_dict({"name": "short", "aircraft": {"h_agl_ft": 200.0}})
+ARMS = [{"agent": "random", "params": {"population": 2}}, {"agent": "cmaes", "policy": "event", "params": {"population": 4}}]
+
+
+def _tell_all(agent, fitness=lambda c: float(np.sum(c.theta))):
+    cands = agent.ask()
+    agent.tell([Result(fitness(c)) for c in cands])
+    return cands
+
+
+def test_each_generation_goes_to_the_arm_furthest_below_its_share():
+    agent = make_agent("portfolio", {"arms": ARMS}, SPACE, 0)
+    arms, sizes = [], []
+    for _ in range(6):
+        cands = _tell_all(agent)
+        arms.append(agent.current)
+        sizes.append(len(cands))
+    # episodes after each: [2,0] [2,4] [4,4] [6,4] (tie -> first) [6,8] [8,8]
+    assert arms == [0, 1, 0, 0, 1, 0] and sizes == [2, 4, 2, 2, 4, 2]
+    assert agent.episodes == [8, 8] and [a.generation for a in agent.arms] == [4, 2]
+
+    weighted = make_agent("portfolio", {"arms": [{**ARMS[0], "share": 3.0}, ARMS[1]]}, SPACE, 0)
+    order = []
+    for _ in range(5):
+        _tell_all(weighted)
+        order.append(weighted.current)
+    assert order == [0, 1, 0, 0, 0]  # 2/3 < 4/1 until arm 0 has flown 12 of its 3 shares
+
+
+def test_candidates_carry_their_arms_parameterisation_and_group_and_build_policies():
+    agent = make_agent("portfolio", {"arms": ARMS}, SPACE, 0)
+    first = agent.ask()
+    assert {c.extra["space"] for c in first} == {"mlp"} and {c.group for c in first} == {"random"}
+    assert all(c.theta.shape == (SPACE.sub("mlp").dim,) for c in first)
+    agent.tell([Result(0.0)] * len(first))
+    second = agent.ask()
+    assert {c.extra["space"] for c in second} == {"event"} and {c.group for c in second} == {"cmaes"}
+    policy = SPACE.make(second[0].theta, **second[0].extra)
+    assert policy.spec()["kind"] == "event" and policy_from_spec(policy.spec()).spec() == policy.spec()
+
+
+def test_an_arm_learns_only_from_its_own_results():
+    agent = make_agent("portfolio", {"arms": ARMS}, SPACE, 0)
+    for _ in range(4):
+        _tell_all(agent)
+    cmaes = agent.arms[1]
+    assert len(cmaes.history) == 1 and len(cmaes.history[0][0]) == 4  # one generation of its own 4
+    assert agent.arms[0].generation == 3
+
+
+def test_a_state_round_trip_continues_exactly_and_the_arm_histories_stay_append_only():
+    arms = [{"agent": "go_explore", "params": {"population": 2}}, {"agent": "cmaes", "params": {"population": 2}}]
+    agent = make_agent("portfolio", {"arms": arms}, SPACE, 1)
+    assert agent.append_only == ("arm0.flights", "arm1.history")
+    obs = np.zeros((5, 17))
+
+    def results(cands):
+        return [Result(float(np.sum(c.theta)), observations=obs, actions=np.zeros((5, 2)), rewards=np.zeros(5))
+                for c in cands]
+
+    for _ in range(3):
+        agent.tell(results(agent.ask()))
+    state = json.loads(json.dumps(agent.state_dict()))
+    assert {"arm0.flights", "arm1.history"} <= set(state["agent"])
+    assert all("history" not in a["agent"] and "flights" not in a["agent"] for a in state["agent"]["arms"])
+    restored = make_agent("portfolio", {"arms": arms}, SPACE, 99)
+    restored.load_state_dict(state)
+    for _ in range(3):
+        a, b = agent.ask(), restored.ask()
+        assert [(c.theta.tolist(), c.seed, c.group) for c in a] == [(c.theta.tolist(), c.seed, c.group) for c in b]
+        agent.tell(results(a))
+        restored.tell(results(b))
+
+
+@pytest.mark.parametrize(("params", "message"), [
+    ({"arms": [{"agent": "nope"}]}, r"campaign\.params\.arms\[0\]\.agent = 'nope': allowed: .*cmaes"),
+    ({"arms": [{"agent": "portfolio"}]}, r"campaign\.params\.arms\[0\]\.agent = 'portfolio'"),
+    ({"arms": [{"agent": "cmaes", "params": {"sigmaa": 1}}]}, r"arms\[0\].*campaign\.params\.sigmaa"),
+    ({"arms": [{"agent": "cmaes", "policy": "nope"}]}, r"arms\[0\]\.policy = 'nope'"),
+    ({"arms": [{"agent": "grid", "policy": "mlp"}]}, r"arms\[0\].*bounded"),
+    ({"arms": []}, r"campaign\.params\.arms"),
+])
+def test_a_bad_arm_is_named(params, message):
+    with pytest.raises(AgentError, match=message):
+        make_agent("portfolio", params, SPACE, 0)
+
+
+def test_the_portfolio_needs_its_own_parameterisation():
+    with pytest.raises(AgentError, match="portfolio parameterisation"):
+        make_agent("portfolio", {}, parameterisation("mlp"), 0)
+
+
+def test_a_resumed_portfolio_campaign_flies_what_an_uninterrupted_one_flies(tmp_path):
+    def short(episodes):
+        data = {**SHORT.to_dict(), "campaign": {
+            "agent": "portfolio", "episodes": episodes, "seed": 3, "backend": "serial",
+            "params": {"arms": [{"agent": "go_explore", "params": {"population": 2}},
+                                {"agent": "cmaes", "params": {"population": 2}}]}}}
+        return scenario_from_dict(data)
+
+    whole = short(8)
+    Campaign.start(whole, tmp_path / "whole", SerialEvaluator(whole)).run()
+    part = short(4)
+    Campaign.start(part, tmp_path / "part", SerialEvaluator(part)).run()
+    Campaign.resume(tmp_path / "part", {"campaign.episodes": 8}, SerialEvaluator(whole)).run()
+    lines = [(tmp_path / d / "candidates.jsonl").read_text().splitlines() for d in ("whole", "part")]
+    assert len(lines[0]) == 8 and lines[0] == lines[1]
+    kinds = [json.loads(x)["policy"]["kind"] for x in lines[0]]
+    assert kinds == ["branch", "branch", "fourier", "fourier"] * 2
+    assert (tmp_path / "part" / "history.jsonl").read_text() == (tmp_path / "whole" / "history.jsonl").read_text()
+    rows = (tmp_path / "whole" / "episodes.csv").read_text()
+    assert rows == (tmp_path / "part" / "episodes.csv").read_text()
