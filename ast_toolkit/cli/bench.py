@@ -125,3 +125,114 @@ def bench_sac_pendulum_cmd(
     console.print(f"evaluation ({eval_episodes} episodes, mean action): mean {statistics.mean(res.eval_returns):.1f}, "
                   f"median {statistics.median(res.eval_returns):.1f}, min {min(res.eval_returns):.1f}  "
                   f"(solved above -300)")
+
+
+# -- the mutation benchmark and the mechanisms benchmark (ast_toolkit.benchmarks) ----------------
+
+_RL_BUDGET = ("RL attackers (sac, ramp_kl, ramp_w, leads) get the same simulated time instead: the budget times "
+              "the duration of the nominal episode (seed 0, no attack), as a campaign.sim_seconds budget")
+
+
+def _agent_names(agents: str) -> list[str]:
+    return [a.strip() for a in agents.split(",") if a.strip()]
+
+
+def _bench_command(name: str, scenario: Path | None, options: dict[str, object]) -> str:
+    """The command line that writes these tables (in the Markdown)."""
+    import shlex
+
+    parts = ["ast-toolkit", "bench", name] + ([str(scenario)] if scenario is not None else [])
+    for key, value in options.items():
+        if value is not None:
+            parts += [f"--{key}", str(value)]
+    return shlex.join(parts)
+
+
+def _interrupted() -> None:
+    from ast_toolkit.cli.common import err_console
+
+    err_console.print("interrupted; run the same command again to continue where it stopped")
+    raise typer.Exit(130)
+
+
+@bench_app.command("mutants")
+def bench_mutants_cmd(
+    agents: Annotated[str, typer.Option(help="comma-separated attackers, e.g. cmaes,map_elites")] = "cmaes",
+    budget: Annotated[int, typer.Option(min=1, help="episodes per campaign; " + _RL_BUDGET)] = 100,
+    seeds: Annotated[int, typer.Option(min=1, help="campaign seeds per attacker and mutant (0 .. K-1)")] = 1,
+    manifest: Annotated[Path | None, typer.Option(help="benchmark manifest (default: scenarios/benchmarks/mutants.toml)")] = None,
+    only: Annotated[str | None, typer.Option(help="comma-separated entry names to fly (default: every trippable mutant and the control)")] = None,
+    out: Annotated[Path | None, typer.Option(help="folder for mutants.md, mutants.csv and mutants_score.csv (default: --runs)")] = None,
+    runs: Annotated[Path | None, typer.Option(help="folder of the run folders, RUNS/<entry>/<attacker>/seed-<s> (default runs/bench-mutants)")] = None,
+    workers: Annotated[int, typer.Option(min=0, help="rollout worker processes; 1 = in this process, 0 = one per core")] = 1,
+) -> None:
+    """Mutation score: per attacker, the planted MON differences it trips (a campaign per mutant and
+    seed, stopped at its first trip or the budget), the episodes it took, the cause named against the
+    planted one, and whether the false-alarm control tripped. Interrupted, the same command continues."""
+    from ast_toolkit.benchmarks import MANIFEST_PATH, BenchmarkError, check_manifest, load_manifest, run_mutants
+    from ast_toolkit.benchmarks import write_mutant_tables
+    from ast_toolkit.cli.common import err_console
+
+    runs = runs or Path("runs") / "bench-mutants"
+    out = out or runs
+    names = _agent_names(agents)
+    command = _bench_command("mutants", None, {"agents": ",".join(names), "budget": budget, "seeds": seeds,
+                                               "manifest": manifest, "only": only, "out": out, "runs": runs,
+                                               "workers": workers})
+
+    def on_run(r, i, total) -> None:
+        what = f"tripped at episode {r.first_trip_episodes} ({r.mechanism})" if r.tripped else \
+            f"no trip in {r.episodes} episodes (best sustained d {r.best_sustained_d_deg:.2f} deg)"
+        err_console.print(f"[{i}/{total}] {r.entry} {r.agent} seed {r.seed}: {what}", highlight=False)
+
+    try:
+        bench = load_manifest(manifest or MANIFEST_PATH)
+        check_manifest(bench)
+        results = run_mutants(bench, names, budget, seeds, runs, workers,
+                              only=_agent_names(only) if only else None, on_run=on_run)
+    except BenchmarkError as err:
+        fail(str(err))
+    except KeyboardInterrupt:
+        _interrupted()
+    md, *csvs = write_mutant_tables(out, results, bench, command)
+    typer.echo(md.read_text())
+    console.print(f"written: {md}, {', '.join(str(c) for c in csvs)}", highlight=False)
+
+
+@bench_app.command("mechanisms")
+def bench_mechanisms_cmd(
+    scenario: Annotated[Path | None, typer.Argument(help=SCENARIO_HELP)] = None,
+    agents: Annotated[str, typer.Option(help="comma-separated attackers, e.g. cmaes,map_elites,curiosity_es")] = "cmaes",
+    budget: Annotated[int, typer.Option(min=1, help="episodes per campaign; " + _RL_BUDGET)] = 1000,
+    seeds: Annotated[int, typer.Option(min=1, help="campaign seeds per attacker (0 .. K-1)")] = 3,
+    out: Annotated[Path | None, typer.Option(help="folder for mechanisms.md and mechanisms.csv (default: --runs)")] = None,
+    runs: Annotated[Path | None, typer.Option(help="folder of the run folders, RUNS/<scenario>/<attacker>/seed-<s> (default runs/bench-mechanisms)")] = None,
+    workers: Annotated[int, typer.Option(min=0, help="rollout worker processes; 1 = in this process, 0 = one per core")] = 1,
+) -> None:
+    """Mechanisms found: per attacker and seed, a campaign that stops once the three named mechanisms
+    (high-frequency input, integrator drift, landing bounce / mode mismatch) have all tripped, or at
+    the budget; the table gives the mechanisms found and the episodes to each one's first trip.
+    Interrupted, the same command continues."""
+    from ast_toolkit.benchmarks import BenchmarkError, run_mechanisms, write_mechanism_tables
+    from ast_toolkit.cli.common import err_console
+
+    sc = load(scenario)
+    runs = runs or Path("runs") / "bench-mechanisms"
+    out = out or runs
+    names = _agent_names(agents)
+    command = _bench_command("mechanisms", scenario, {"agents": ",".join(names), "budget": budget, "seeds": seeds,
+                                                      "out": out, "runs": runs, "workers": workers})
+
+    def on_run(r, i, total) -> None:
+        err_console.print(f"[{i}/{total}] {r.agent} seed {r.seed}: {r.found} of 3 mechanisms in {r.episodes} episodes",
+                          highlight=False)
+
+    try:
+        results = run_mechanisms(sc, sc.name, names, budget, seeds, runs, workers, on_run=on_run)
+    except BenchmarkError as err:
+        fail(str(err))
+    except KeyboardInterrupt:
+        _interrupted()
+    md, csv_path = write_mechanism_tables(out, results, sc.name, command)
+    typer.echo(md.read_text())
+    console.print(f"written: {md}, {csv_path}", highlight=False)
