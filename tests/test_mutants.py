@@ -159,12 +159,14 @@ def test_a_mutant_with_another_difference_is_refused(tmp_path):
 
 def _small_bench(tmp_path: Path) -> Path:
     """The control and the rate-limit mutant, searched by random tones (population 4): a copy of the
-    benchmark's files with a [campaign] section, which the planted-difference check leaves out."""
+    benchmark's files with a [campaign] section, which the planted-difference check leaves out, and
+    MON's rate limit lowered to 5 deg/s, so that most tones trip it within a few frames."""
     folder = tmp_path / "bench"
     folder.mkdir()
     campaign = '\n[campaign]\npolicy = "tone"\n[campaign.params]\npopulation = 4\n'
     for e in (CONTROL, BENCH.entry("mon_rate_limit")):
-        (folder / f"{e.name}.toml").write_text(BENCH.scenario_path(e).read_text() + campaign)
+        text = BENCH.scenario_path(e).read_text().replace("rate_limit_dps = 150.0", "rate_limit_dps = 5.0")
+        (folder / f"{e.name}.toml").write_text(text + campaign)
     manifest = MANIFEST_PATH.read_text()
     (folder / "mutants.toml").write_text(manifest)
     for e in BENCH.entries:  # every other file, so that the manifest's entries all load
@@ -209,12 +211,12 @@ def test_bench_mutants_end_to_end_and_resumes(tmp_path):
     mutant = table["mon_rate_limit"]
     flown = _rows(runs / "mon_rate_limit" / "random" / "seed-0" / "episodes.csv")
     trips = [i for i, r in enumerate(flown, 1) if r["monitor_trip_s"]]
-    if trips:  # stopped at the generation of its first trip
-        assert mutant["tripped"] == "1" and int(mutant["episodes_to_first_trip"]) == trips[0]
-        assert len(flown) == 4 * -(-trips[0] // 4)
-        assert mutant["mechanism"] in (*NAMED_MECHANISMS, "other")
-    else:
-        assert mutant["tripped"] == "0" and len(flown) == 8
+    assert trips and mutant["tripped"] == "1" and int(mutant["episodes_to_first_trip"]) == trips[0]
+    assert len(flown) == 4 * -(-trips[0] // 4)  # stopped after the generation of its first trip
+    assert mutant["mechanism"] in (*NAMED_MECHANISMS, "other")
+    cause = flown[trips[0] - 1].get("cause")  # the attribution's column, where the table has it
+    assert mutant["cause"] == (cause or "")
+    assert mutant["cause_matches_planted"] == ("-" if not cause else "yes" if cause == mutant["planted"] else "no")
     score = _rows(out / "mutants_score.csv")[0]
     assert score["attacker"] == "random" and score["trippable"] == "1" and score["control_tripped"] == "no"
     assert score["found"] == mutant["tripped"]

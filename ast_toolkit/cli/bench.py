@@ -180,10 +180,14 @@ def bench_mutants_cmd(
                                                "manifest": manifest, "only": only, "out": out, "runs": runs,
                                                "workers": workers})
 
+    done: list = []
+
     def on_run(r, i, total) -> None:
         what = f"tripped at episode {r.first_trip_episodes} ({r.mechanism})" if r.tripped else \
             f"no trip in {r.episodes} episodes (best sustained d {r.best_sustained_d_deg:.2f} deg)"
         err_console.print(f"[{i}/{total}] {r.entry} {r.agent} seed {r.seed}: {what}", highlight=False)
+        done.append(r)
+        write_mutant_tables(out, done, bench, command)  # the tables so far, after every campaign
 
     try:
         bench = load_manifest(manifest or MANIFEST_PATH)
@@ -223,9 +227,13 @@ def bench_mechanisms_cmd(
     command = _bench_command("mechanisms", scenario, {"agents": ",".join(names), "budget": budget, "seeds": seeds,
                                                       "out": out, "runs": runs, "workers": workers})
 
+    done: list = []
+
     def on_run(r, i, total) -> None:
         err_console.print(f"[{i}/{total}] {r.agent} seed {r.seed}: {r.found} of 3 mechanisms in {r.episodes} episodes",
                           highlight=False)
+        done.append(r)
+        write_mechanism_tables(out, done, sc.name, command)  # the tables so far, after every campaign
 
     try:
         results = run_mechanisms(sc, sc.name, names, budget, seeds, runs, workers, on_run=on_run)
