@@ -8,7 +8,7 @@ One module per command group, each over small functions; this one builds the app
 - :mod:`~ast_toolkit.cli.traces`: ``replay``, ``view`` and ``trace``;
 - :mod:`~ast_toolkit.cli.report`: ``report``;
 - :mod:`~ast_toolkit.cli.agents`: ``agents``;
-- :mod:`~ast_toolkit.cli.bench`: ``bench sim | workers | trace | ray | sac-pendulum``;
+- :mod:`~ast_toolkit.cli.bench`: ``bench sim | workers | trace | ray | sac-pendulum | mutants | mechanisms``;
 - :mod:`~ast_toolkit.cli.scenario`: ``scenario init | check``.
 """
 
