@@ -462,14 +462,14 @@ class MutantRun:
 
 
 def mutant_entries(bench: Benchmark, only: Sequence[str] | None = None) -> list[Entry]:
-    """The entries ``bench mutants`` flies: every trippable mutant and the control (or those named)."""
+    """The entries ``bench mutants`` flies: every trippable mutant, then the control (or those named)."""
     if only:
         chosen = [bench.entry(n) for n in only]
         bad = [e.name for e in chosen if e.role == "default" or (e.role == "mutant" and not e.trippable)]
         if bad:
             raise BenchmarkError(f"--only {','.join(only)}: {', '.join(bad)} not a trippable mutant or the control")
         return chosen
-    return [e for e in bench.entries if e.role == "control" or (e.role == "mutant" and e.trippable)]
+    return [e for e in bench.entries if e.role == "mutant" and e.trippable] + [bench.control]
 
 
 def run_mutants(bench: Benchmark, agents: Sequence[str], budget_episodes: int, seeds: int, runs: Path,

@@ -169,8 +169,14 @@ def bench_mutants_cmd(
     """Mutation score: per attacker, the planted MON differences it trips (a campaign per mutant and
     seed, stopped at its first trip or the budget), the episodes it took, the cause named against the
     planted one, and whether the false-alarm control tripped. Interrupted, the same command continues."""
-    from ast_toolkit.benchmarks import MANIFEST_PATH, BenchmarkError, check_manifest, load_manifest, run_mutants
-    from ast_toolkit.benchmarks import write_mutant_tables
+    from ast_toolkit.benchmarks import (
+        MANIFEST_PATH,
+        BenchmarkError,
+        check_manifest,
+        load_manifest,
+        run_mutants,
+        write_mutant_tables,
+    )
     from ast_toolkit.cli.common import err_console
 
     runs = runs or Path("runs") / "bench-mutants"
