@@ -267,3 +267,14 @@ def test_bench_errors_exit_2_one_line(args, expected, tmp_path):
     assert result.exit_code == 2
     assert expected in result.output
     assert "Traceback" not in result.output
+
+
+def test_rl_attackers_get_the_same_simulated_seconds():
+    from ast_toolkit.benchmarks import BenchBudget, is_rl
+
+    assert [a for a in ("sac", "ramp_kl", "ramp_w", "leads", "cmaes", "map_elites", "random") if is_rl(a)] == [
+        "sac", "ramp_kl", "ramp_w", "leads"]
+    budget = BenchBudget(100, 79.33)
+    assert budget.updates("cmaes") == {"campaign.episodes": 100, "campaign.sim_seconds": 0.0}
+    assert budget.updates("sac") == {"campaign.episodes": 0, "campaign.sim_seconds": pytest.approx(7933.0)}
+    assert budget.describe("ramp_kl") == "7,933 simulated s"
