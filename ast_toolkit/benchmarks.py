@@ -366,24 +366,31 @@ def run_dir_for(runs: Path, entry: str, agent: str, seed: int) -> Path:
     return Path(runs) / entry / agent / f"seed-{seed}"
 
 
+def _search(scenario: Scenario) -> dict[str, Any]:
+    """The campaign keys that make the search what it is (not its budget, nor where it flies)."""
+    keys = scenario.campaign.model_dump()
+    for k in ("episodes", "sim_seconds", "workers", "backend", "address"):
+        keys.pop(k, None)
+    return keys
+
+
 def fly_campaign(scenario: Scenario, run_dir: Path, updates: dict[str, Any], evaluator: Evaluator,
                  stop: Callable[[list[dict[str, str]]], bool]) -> Campaign:
     """Start the campaign of ``scenario`` with ``updates`` in ``run_dir``, or resume it when the folder
     holds it, and fly generations until ``stop(episodes-table rows)`` or the budget.
 
     Raises:
-        BenchmarkError: the folder holds a campaign of another scenario or attacker, or cannot be resumed.
+        BenchmarkError: the folder holds a campaign of another scenario, attacker, seed or search
+            setting, or cannot be resumed.
     """
     wanted = scenario.with_updates(updates)
     try:
         if rf.holds_run(run_dir):
             budget = {k: v for k, v in updates.items() if k in ("campaign.episodes", "campaign.sim_seconds")}
             camp = Campaign.resume(run_dir, budget, evaluator)
-            got = camp.scenario
-            if scenario_differences(got, wanted) or got.campaign.agent != wanted.campaign.agent or (
-                    got.campaign.seed != wanted.campaign.seed):
-                raise BenchmarkError(f"{run_dir}: holds a campaign of another scenario or attacker; remove it or "
-                                     "choose another --runs")
+            if scenario_differences(camp.scenario, wanted) or _search(camp.scenario) != _search(wanted):
+                raise BenchmarkError(f"{run_dir}: holds a campaign of another scenario, attacker or search setting; "
+                                     "remove it or choose another --runs")
         else:
             camp = Campaign.start(wanted, run_dir, evaluator)
     except CampaignError as err:

@@ -230,6 +230,15 @@ def test_bench_mutants_end_to_end_and_resumes(tmp_path):
     assert again.exit_code == 0, again.output
     assert _rows(runs / "mon_rate_limit" / "random" / "seed-0" / "episodes.csv") == flown
 
+    # The mutant's file edited since: its run folder is refused, not continued on another scenario.
+    mutant_file = manifest.parent / "mon_rate_limit.toml"
+    mutant_file.write_text(mutant_file.read_text().replace("rate_limit_dps = 5.0", "rate_limit_dps = 6.0"))
+    edited = CliRunner().invoke(app, ["bench", "mutants", "--manifest", str(manifest), "--agents", "random",
+                                      "--budget", "8", "--only", "mon_rate_limit", "--runs", str(runs)])
+    assert edited.exit_code == 2
+    assert "holds a campaign of another scenario, attacker or search setting" in edited.output
+    assert "Traceback" not in edited.output
+
 
 def test_bench_mechanisms_end_to_end_and_resumes(tmp_path):
     scen = tmp_path / "small.toml"
