@@ -13,7 +13,6 @@ from typer.testing import CliRunner
 
 from ast_toolkit.benchmarks import (
     MANIFEST_PATH,
-    NAMED_MECHANISMS,
     BenchmarkError,
     check_manifest,
     load_manifest,
@@ -213,10 +212,10 @@ def test_bench_mutants_end_to_end_and_resumes(tmp_path):
     trips = [i for i, r in enumerate(flown, 1) if r["monitor_trip_s"]]
     assert trips and mutant["tripped"] == "1" and int(mutant["episodes_to_first_trip"]) == trips[0]
     assert len(flown) == 4 * -(-trips[0] // 4)  # stopped after the generation of its first trip
-    assert mutant["mechanism"] in (*NAMED_MECHANISMS, "other")
-    cause = flown[trips[0] - 1].get("cause")  # the attribution's column, where the table has it
-    assert mutant["cause"] == (cause or "")
-    assert mutant["cause_matches_planted"] == ("-" if not cause else "yes" if cause == mutant["planted"] else "no")
+    # The attribution names the planted difference: MON's rate limiter, not the input it limited.
+    assert mutant["mechanism"] == "dissimilar lanes: MON rate_limit_dps"
+    assert flown[trips[0] - 1]["cause"] == mutant["cause"] == mutant["planted"] == "param:rate_limit_dps"
+    assert mutant["cause_matches_planted"] == "yes"
     score = _rows(out / "mutants_score.csv")[0]
     assert score["attacker"] == "random" and score["trippable"] == "1" and score["control_tripped"] == "no"
     assert score["found"] == mutant["tripped"]
