@@ -199,7 +199,7 @@ def test_the_attackers_analysis_and_trace_reader_load_neither_jsbsim_nor_the_sim
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=PACKAGE_ROOT.parent)
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout.strip().splitlines()[-1])
-    assert len(got["attackers"]) == 15 and "ast_toolkit.agents.sac" in got["attackers"]
+    assert len(got["attackers"]) == 16 and "ast_toolkit.agents.sac" in got["attackers"]
     assert got["loaded"] == []
 
 
