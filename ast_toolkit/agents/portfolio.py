@@ -52,12 +52,13 @@ class ArmConfig(BaseModel):
 
 
 def _default_arms() -> list[ArmConfig]:
-    return [ArmConfig(agent="go_explore"), ArmConfig(agent="cmaes", policy="fourier")]
+    return [ArmConfig(agent="go_explore"), ArmConfig(agent="cmaes", policy="fourier"),
+            ArmConfig(agent="map_elites", policy="event")]
 
 
 class PortfolioConfig(AgentConfig):
     arms: list[ArmConfig] = Field(default_factory=_default_arms, min_length=1, max_length=16)
-    """the attackers, in order (default: go_explore and cmaes on fourier, equal shares)"""
+    """the attackers, in order (default: go_explore, cmaes on fourier and map_elites on event, equal shares)"""
 
 
 @register
