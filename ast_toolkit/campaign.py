@@ -45,6 +45,14 @@ from ast_toolkit.evaluate import make_evaluator
 from ast_toolkit.mechanism_facts import episode_fact_row
 from ast_toolkit.objectives import OBJECTIVES, sustained_d
 from ast_toolkit.policies.params import Parameterisation, parameterisation
+from ast_toolkit.requirements import (
+    Requirements,
+    Verdict,
+    mark_falsified,
+    requirement_columns,
+    robustness_fitness,
+    verdict_row,
+)
 from ast_toolkit.resume import campaign_settings, resumed_scenario
 from ast_toolkit.runfolder import EPISODE_COLUMNS, RunFolderError, fmt, settings_hash
 from ast_toolkit.scenario import Scenario
@@ -120,6 +128,8 @@ class Campaign:
             raise CampaignError("campaign.episodes and campaign.sim_seconds are both 0: give the campaign a budget")
         self.agent: Agent = make_agent(c.agent, c.params, self._space(), c.seed)
         self.objective = OBJECTIVES[c.objective]
+        self.requirements = Requirements(scenario.requirement_specs())
+        self.episode_columns = EPISODE_COLUMNS + requirement_columns(self.requirements.names)
         self._evaluator = evaluator
         self.rows: list[dict[str, str]] = []
         self.generations: list[dict[str, str]] = []
@@ -358,9 +368,21 @@ class Campaign:
         ]
         outcomes = evaluator.map(tasks, on_episode) if on_episode is not None else evaluator.map(tasks)
         fitness = []
+        verdicts: list[list[Verdict] | None] = []
+        reqs = self.requirements
         for o in outcomes:
             ok = o.episode is not None and o.episode.valid
-            fitness.append(self.objective(o.episode, sc) if ok else None)
+            # The requirements on every valid episode: a falsified one is an event (a failure).
+            v = reqs.evaluate_episode(o.episode) if ok and reqs.names else None
+            if v is not None:
+                mark_falsified(o.episode, v, reqs.formulas)
+            verdicts.append(v)
+            if not ok:
+                fitness.append(None)
+            elif c.objective == "robustness":
+                fitness.append(robustness_fitness(v, c.requirement))
+            else:
+                fitness.append(self.objective(o.episode, sc))
         valid_fit = [f for f in fitness if f is not None]
         worst = min(valid_fit) if valid_fit else 0.0
         # Once per episode: the attacker, the episodes table and the trace choice all use them.
@@ -400,8 +422,8 @@ class Campaign:
         groups = [cand.group for cand in candidates]
         traces = self._save_traces(gen, outcomes, fitness, specs, descs, groups)
         self.trace_s += time.perf_counter() - t_trace
-        for o, f, desc in zip(outcomes, fitness, descs, strict=True):
-            self.rows.append(self._row(gen, o, f, desc, traces.get(o.index)))
+        for o, f, desc, v in zip(outcomes, fitness, descs, verdicts, strict=True):
+            self.rows.append(self._row(gen, o, f, desc, traces.get(o.index), v))
             self._account(o)
         self._update_best(candidates, specs, fitness, outcomes)
         self.next_index += len(tasks)
@@ -438,7 +460,7 @@ class Campaign:
                                    "sim_seconds": self.sim_seconds_used, "time_s": trip.time_s}
 
     def _row(self, gen: int, o: Outcome, fit: float | None, desc: np.ndarray | None,
-             trace: str | None) -> dict[str, str]:
+             trace: str | None, verdicts: list[Verdict] | None = None) -> dict[str, str]:
         ep, sc = o.episode, self.scenario
         row: dict[str, Any] = {"episode": o.index, "generation": gen, "seed": o.seed, "fitness": fit,
                                "valid": bool(ep is not None and ep.valid), "error": o.error or "",
@@ -459,7 +481,8 @@ class Campaign:
             row.update(episode_fact_row(ep.__getitem__, trip_s, sc))
             # The trip's root cause, for a valid episode (an invalid one is no finding).
             row.update(attribution_row(ep.__getitem__, trip_s if ep.valid else None, sc))
-        return {k: fmt(row.get(k)) for k in EPISODE_COLUMNS}
+        row.update(verdict_row(self.requirements.names, verdicts))
+        return {k: fmt(row.get(k)) for k in self.episode_columns}
 
     def _update_best(self, candidates, specs, fitness, outcomes, keep: int = 10) -> None:
         for cand, spec, f, o in zip(candidates, specs, fitness, outcomes, strict=True):
@@ -493,7 +516,7 @@ class Campaign:
 
     def _write_generation(self) -> None:
         d = self.run_dir
-        rf.write_tables(d, self.rows, self.generations)
+        rf.write_tables(d, self.rows, self.generations, self.episode_columns)
         rf.write_best(d, self.best)
         self._write_checkpoint()
         rf.write_timing(d, self.wall_s, self.trace_s)

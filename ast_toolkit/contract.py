@@ -77,6 +77,10 @@ COLUMN_INDEX = {name: i for i, name in enumerate(COLUMNS)}
 
 #: The oracles, in report order. ``sim_fault`` marks an episode invalid; it is never a finding.
 ORACLES = ("monitor_trip", "hard_landing", "tail_strike", "bounce", "loss_of_control", "sim_fault")
+#: The event kind of a falsified requirement (:mod:`ast_toolkit.requirements`), with the evidence
+#: ``name``, ``robustness``, ``decided_by`` (the sub-formula) and ``formula``; a failure named
+#: ``requirement:<name>``.
+REQUIREMENT_EVENT = "requirement_falsified"
 
 
 @dataclass(frozen=True)
@@ -104,6 +108,10 @@ class Episode:
             ``sim_fault``, ``time_limit``).
         touchdown: first main-gear touchdown, or None: ``time_s``, ``sink_fps``, ``theta_deg``.
         bounces: number of bounces (main gears airborne again after touchdown).
+        terminal: the (len(AIRCRAFT_COLUMNS),) true aircraft state after the last frame, where the
+            oracles look last (its ``t_s`` is the end of the last frame), or None (no frame was
+            flown, or a record from before it was kept). Requirements see it as a final sample
+            (:mod:`ast_toolkit.requirements`).
     """
 
     seed: int
@@ -113,6 +121,7 @@ class Episode:
     end_reason: str
     touchdown: dict[str, float] | None
     bounces: int
+    terminal: np.ndarray | None = None
 
     def __getitem__(self, column: str) -> np.ndarray:
         """The (T,) array of one column, e.g. ``episode["d_deg"]``."""
@@ -167,8 +176,10 @@ class Episode:
 
     @property
     def failures(self) -> list[str]:
-        """Names of the oracles that fired, sim_fault excluded (it is not a finding)."""
-        return [name for name in ORACLES if name != "sim_fault" and self.oracles[name] is not None]
+        """Names of the oracles that fired, sim_fault excluded (it is not a finding), then
+        ``requirement:<name>`` for each falsified requirement (its :data:`REQUIREMENT_EVENT`)."""
+        return ([name for name in ORACLES if name != "sim_fault" and self.oracles[name] is not None]
+                + [f"requirement:{ev.evidence['name']}" for ev in self.events if ev.kind == REQUIREMENT_EVENT])
 
     def summary(self) -> dict[str, Any]:
         """A JSON-ready summary of the episode."""

@@ -7,6 +7,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ast_toolkit.contract import Episode
+from ast_toolkit.requirements import Requirements, robustness_fitness
 from ast_toolkit.scenario import Scenario
 
 
@@ -23,4 +24,7 @@ OBJECTIVES: dict[str, Callable[[Episode, Scenario], float]] = {
     "return": lambda ep, sc: ep.total_return,
     "max_d": lambda ep, sc: ep.max_d_deg,
     "trip": lambda ep, sc: 1.0 if ep.oracles["monitor_trip"] else 0.0,
+    # Minus the robustness of the scenario's requirements (the campaign reuses the verdicts it keeps).
+    "robustness": lambda ep, sc: robustness_fitness(Requirements(sc.requirement_specs()).evaluate_episode(ep),
+                                                    sc.campaign.requirement),
 }

@@ -10,7 +10,8 @@ are appended and fsynced once per generation (a torn last line is what an interr
                        with their SHA-256; ``--resume`` refuses a scenario.toml that differs from them
     run.json           what ran (attacker, parameterisation, seed, versions) and its status
                        (RUN_JSON_KEYS), with the run folder's SCHEMA_VERSION
-    episodes.csv       one row per episode (EPISODE_COLUMNS)
+    episodes.csv       one row per episode (EPISODE_COLUMNS, then three columns per requirement of the
+                       scenario: req_<name>_rho, req_<name>_s, req_<name>_by; none without requirements)
     generations.csv    one row per generation (GENERATION_COLUMNS)
     best.json          the best candidates so far (parameters, policy spec, fitness), and each
                        candidate group's best (LEADS: one per skill)
@@ -201,9 +202,11 @@ def read_generations(run_dir: Path) -> list[dict[str, str]]:
     return read_table(Path(run_dir) / GENERATIONS_FILE, GENERATION_REQUIRED)[0]
 
 
-def write_tables(run_dir: Path, episodes: list[dict[str, str]], generations: list[dict[str, str]]) -> None:
-    """episodes.csv and generations.csv."""
-    atomic_write_text(run_dir / EPISODES_FILE, csv_text(EPISODE_COLUMNS, episodes))
+def write_tables(run_dir: Path, episodes: list[dict[str, str]], generations: list[dict[str, str]],
+                 episode_columns: tuple[str, ...] = EPISODE_COLUMNS) -> None:
+    """episodes.csv (``episode_columns``: EPISODE_COLUMNS and the scenario's requirement columns)
+    and generations.csv."""
+    atomic_write_text(run_dir / EPISODES_FILE, csv_text(episode_columns, episodes))
     atomic_write_text(run_dir / GENERATIONS_FILE, csv_text(GENERATION_COLUMNS, generations))
 
 

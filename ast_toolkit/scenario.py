@@ -43,6 +43,9 @@ from pydantic import (
 from pydantic.fields import FieldInfo
 from pydantic_core import PydanticCustomError
 
+from ast_toolkit.requirements import NAME_PATTERN, RequirementError
+from ast_toolkit.requirements import parse as parse_formula
+
 #: Aircraft whose approach configuration, trim and calibration this toolkit knows.
 KNOWN_AIRCRAFT = ("A320",)
 
@@ -375,12 +378,17 @@ class CampaignConfig(_Section):
                            ge=0, le=10_000_000)
     sim_seconds: float = _field(0.0, "Budget in simulated seconds; 0 = no limit.", ge=0.0,
                                 note="The campaign stops at the first generation that reaches either budget.")
-    objective: Literal["sustained_d", "return", "max_d", "trip"] = _field(
+    objective: Literal["sustained_d", "return", "max_d", "trip", "robustness"] = _field(
         "sustained_d", 'The fitness the attacker maximises. "sustained_d": the largest d held for '
         "monitor.confirm_frames consecutive frames (the monitor trips exactly when it exceeds "
         'monitor.threshold_deg); "return": the sum of d over the episode (the seeds\' extrinsic return); '
         '"max_d": the largest d of one frame; "trip": 1 when the monitor tripped, else 0 (a sparse reward: '
-        "no hint until a failure is found).")
+        'no hint until a failure is found); "robustness": minus the robustness of the [[requirements]] (the '
+        "least robust of them, or the one campaign.requirement names): positive once one is falsified.")
+    requirement: str | None = _field(
+        None, 'With objective = "robustness": the one requirement (its name) whose robustness is the fitness; '
+        "left out, the least robust of all.", max_length=40, pattern=NAME_PATTERN,
+        shape="the name of one of the [[requirements]]", example="no_tail_strike")
     seed: int = _field(0, "Campaign seed: the attacker's generator and every episode's seed derive from it.",
                        ge=0, le=2**31 - 1)
     workers: int = _field(0, 'Rollout worker processes (Ray actors with backend = "ray"); 0 = one per core '
@@ -432,6 +440,33 @@ class CampaignConfig(_Section):
         return value
 
 
+def _requirement_error(key: str, message: str) -> PydanticCustomError:
+    """An error about a requirement, at ``key`` (dotted, relative to the scenario)."""
+    return PydanticCustomError("requirement", "{message}", {"message": message, "key": key})
+
+
+class Requirement(_Section):
+    """A requirement in Signal Temporal Logic (README "Requirements"): each [[requirements]] table is one.
+    Each is checked on every episode: its robustness is a column of episodes.csv, a negative one is a
+    failure."""
+
+    name: str = _field(..., "The requirement's name, in episodes.csv columns (req_<name>_rho, req_<name>_s) "
+                       "and reports; unique in the scenario.", min_length=1, max_length=40, pattern=NAME_PATTERN,
+                       shape="lower-case letters, digits and '_', starting with a letter")
+    formula: str = _field(..., "The STL formula over the episode columns (units in the names), interval bounds in "
+                          "seconds of simulated time.", min_length=1, max_length=2000)
+    description: str = _field("", "Free text.", max_length=2000)
+
+    @model_validator(mode="after")
+    def _formula_parses(self) -> Requirement:
+        try:
+            parse_formula(self.formula)
+        except RequirementError as err:
+            raise PydanticCustomError("requirement", "{message}",
+                                      {"message": f"requirement {self.name!r}: {err}", "key": "formula"}) from None
+        return self
+
+
 class Scenario(_Section):
     """A whole scenario file, validated and frozen."""
 
@@ -447,6 +482,25 @@ class Scenario(_Section):
     adversary: AdversaryConfig = _field(AdversaryConfig, "")
     episode: EpisodeConfig = _field(EpisodeConfig, "")
     campaign: CampaignConfig = _field(CampaignConfig, "")
+    requirements: list[Requirement] = _field(list, "")
+
+    @model_validator(mode="after")
+    def _requirements_consistent(self) -> Scenario:
+        seen: set[str] = set()
+        for i, r in enumerate(self.requirements):
+            if r.name in seen:
+                raise _requirement_error(f"requirements.{i}.name", f"requirement name {r.name!r} is used twice: "
+                                         "names must be unique (they become episodes.csv columns)")
+            seen.add(r.name)
+        c = self.campaign
+        if c.objective == "robustness" and not self.requirements:
+            raise _requirement_error("campaign.objective", 'objective "robustness" needs at least one '
+                                     "[[requirements]] table")
+        if c.requirement is not None and c.requirement not in seen:
+            allowed = ", ".join(repr(n) for n in sorted(seen)) or "none: the scenario has no [[requirements]]"
+            raise _requirement_error("campaign.requirement", f"names no requirement of the scenario "
+                                     f"(value {c.requirement!r}; the requirements: {allowed})")
+        return self
 
     @model_validator(mode="after")
     def _substeps_integer(self) -> Scenario:
@@ -471,12 +525,17 @@ class Scenario(_Section):
         return round(self.aircraft.integration_hz * self.fcc.frame_s)
 
     def to_dict(self) -> dict[str, Any]:
-        """The resolved scenario as plain data (unset per-lane overrides left out)."""
-        return self.model_dump(mode="json", exclude_none=True)
+        """The resolved scenario as plain data (unset per-lane overrides left out, and the
+        requirements when there are none)."""
+        return self.model_dump(mode="json", exclude_none=True, exclude=None if self.requirements else {"requirements"})
+
+    def requirement_specs(self) -> tuple[tuple[str, str, str], ...]:
+        """The requirements as (name, formula, description) triples, in file order."""
+        return tuple((r.name, r.formula, r.description) for r in self.requirements)
 
     def sim_key(self) -> str:
         """What the simulation depends on, as a string: equal keys fly equal episodes."""
-        data = self.model_dump(mode="json", exclude={"name", "description", "campaign"})
+        data = self.model_dump(mode="json", exclude={"name", "description", "campaign", "requirements"})
         return json.dumps(data, sort_keys=True)
 
     def to_toml(self) -> str:
@@ -514,6 +573,8 @@ def _field_at(loc: tuple[Any, ...]) -> FieldInfo | None:
     model: type[BaseModel] | None = Scenario
     field = None
     for part in loc:
+        if isinstance(part, int):  # an entry of a list of tables: [[requirements]]
+            continue
         if model is None or part not in model.model_fields:
             return None
         field = model.model_fields[part]
@@ -615,6 +676,8 @@ def _problem(e: dict[str, Any]) -> Problem:
         path = tuple(_key_text(p) for p in ctx.get("path", ()))
         inner = ".".join((*loc, *path))
         return Problem(inner, _SHOW.repr(ctx["value"]) if "value" in ctx else "", e["msg"])
+    if kind == "requirement":
+        return Problem(".".join((*loc, ctx["key"])) if ctx["key"] == "formula" else ctx["key"], "", e["msg"])
     if kind in ("control_character", "port_range"):
         return Problem(key, shown, e["msg"])
     field = _field_at(tuple(e["loc"]))
@@ -773,8 +836,79 @@ def default_scenario_toml() -> str:
     lines = _comment(_HEADER) + [""]
     for key, field in Scenario.model_fields.items():
         sub = _model_of(field.annotation)
-        if sub is None:
+        if key == "requirements":
+            lines += _requirements_lines(sc)
+        elif sub is None:
             lines += _key_lines(key, field, values[key])
         else:
             lines += _section_lines(key, sub, values[key], sub.__doc__ or "", top=True)
     return "\n".join(lines) + "\n"
+
+
+def _num(x: float) -> str:
+    return f"{x:.10g}"
+
+
+def oracle_requirements(sc: Scenario) -> list[dict[str, str]]:
+    """The built-in oracles written as requirements, with ``sc``'s limits (name, formula,
+    description): each gives the verdict of its oracle (tests/test_requirements.py checks it).
+
+    The confirm frames and the bounce's airborne spell are ``historically`` windows over that many
+    frames; the sink rate at a contact is the vertical speed of the frame before it, ``once[dt,dt]``
+    (dt = fcc.frame_s).
+    """
+    o, m, dt = sc.oracles, sc.monitor, sc.fcc.frame_s
+    confirm_s = (m.confirm_frames - 1) * dt
+    # The oracle counts a bounce when the gears have been off the ground bounce_min_airborne_s since
+    # the last state on it: that many airborne samples (at least one).
+    airborne_frames = max(1, math.ceil(o.bounce_min_airborne_s / dt - 1e-9))
+    return [
+        {"name": "no_monitor_trip",
+         "formula": f"always not (historically[0,{_num(confirm_s)}] (d_deg > {_num(m.threshold_deg)}))",
+         "description": "monitor_trip: d above monitor.threshold_deg for monitor.confirm_frames frames in a row."},
+        {"name": "no_hard_landing",
+         "formula": f"always (((main_wow > 0.5) and once[{_num(dt)},{_num(dt)}] (main_wow < 0.5)) -> "
+                    f"once[{_num(dt)},{_num(dt)}] (hdot_fps > {_num(-o.hard_landing_fps)}))",
+         "description": "hard_landing: at every main-gear contact, the sink rate of the frame before it below "
+                        "oracles.hard_landing_fps."},
+        {"name": "no_tail_strike",
+         "formula": f"always ((main_wow > 0.5) -> (theta_deg < {_num(o.tail_strike_pitch_deg)}))",
+         "description": "tail_strike: on the main gears, the pitch below oracles.tail_strike_pitch_deg."},
+        {"name": "no_bounce",
+         "formula": f"always not ((historically[0,{_num((airborne_frames - 1) * dt)}] (main_wow < 0.5)) and "
+                    f"(once (main_wow > 0.5)))",
+         "description": "bounce: after a main-gear contact, never off the ground for "
+                        "oracles.bounce_min_airborne_s."},
+        {"name": "no_loss_of_control",
+         "formula": f"always ((main_wow < 0.5) -> ((theta_deg > {_num(o.pitch_min_deg)}) and "
+                    f"(theta_deg < {_num(o.pitch_max_deg)}) and (nz_g > {_num(o.nz_min_g)}) and "
+                    f"(nz_g < {_num(o.nz_max_g)}) and (alpha_deg < {_num(o.alpha_max_deg)})))",
+         "description": "loss_of_control: airborne, pitch, load factor and angle of attack inside their "
+                        "envelope."},
+    ]
+
+
+_REQUIREMENTS_DOC = """\
+Requirements in Signal Temporal Logic (README "Requirements"), none by default. Each [[requirements]]
+table is one: a name (lower-case letters, digits and '_', starting with a letter, unique, at most 40
+characters: it names the episodes.csv columns req_<name>_rho, the robustness, and req_<name>_s, the
+time it was falsified), a formula over the episode columns (units in the names: the columns of
+ast_toolkit/contract.py COLUMNS) and a description. Operators: always, eventually, historically,
+once, until, since, not, and, or, ->; intervals [a,b] in seconds of simulated time. A requirement
+whose robustness is negative is falsified: a failure in the episodes table, the traces and the
+report; campaign.objective = "robustness" makes minus the robustness the fitness.
+
+The formulas see one sample per frame and a last sample: the state after the last frame, where the
+oracles look last. Past the end of an episode there is nothing: a bounded eventually that runs past
+it holds only if it holds before the end (an episode cut short by a trip falsifies it), a window
+wholly past the end makes eventually false and always true.
+
+The built-in oracles, written as requirements with this file's limits (they give the same verdicts;
+uncomment one to have its robustness, as a column and as a fitness):"""
+
+
+def _requirements_lines(sc: Scenario) -> list[str]:
+    lines = ["", _RULE] + _comment(_REQUIREMENTS_DOC)
+    for req in oracle_requirements(sc):
+        lines += [""] + ["# " + line for line in tomli_w.dumps({"requirements": [req]}).splitlines()]
+    return lines

@@ -464,6 +464,7 @@ class LandingSim:
             end_reason=self._end_reason,
             touchdown=self._touchdown,
             bounces=self._bounces,
+            terminal=np.array(self._state, dtype=np.float64) if self.frame > 0 else None,
         )
 
 

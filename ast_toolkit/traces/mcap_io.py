@@ -66,7 +66,7 @@ from mcap_protobuf.decoder import DecoderFactory
 from mcap_protobuf.schema import build_file_descriptor_set
 
 import ast_toolkit
-from ast_toolkit.contract import COLUMN_INDEX, COLUMNS, ORACLES, Episode, Event
+from ast_toolkit.contract import AIRCRAFT_COLUMNS, COLUMN_INDEX, COLUMNS, ORACLES, Episode, Event
 from ast_toolkit.fileio import atomic_file, json_default
 from ast_toolkit.policies import Policy
 from ast_toolkit.scenario import Scenario, ScenarioError, scenario_from_dict
@@ -154,6 +154,18 @@ class Trace:
         return json.loads(self.metadata["summary"])
 
     @property
+    def terminal(self) -> np.ndarray | None:
+        """The (len(AIRCRAFT_COLUMNS),) state after the last frame (:attr:`Episode.terminal`), or
+        None in a trace written before it was recorded."""
+        raw = self.metadata.get("terminal_state")
+        if raw is None:
+            return None
+        values = json.loads(raw)
+        if not isinstance(values, list) or len(values) != len(AIRCRAFT_COLUMNS):
+            raise TraceError(f"{self.path}: terminal_state is not {len(AIRCRAFT_COLUMNS)} numbers")
+        return np.array(values, dtype=np.float64)
+
+    @property
     def toolkit_version(self) -> str:
         return self.metadata.get("toolkit_version", "")
 
@@ -182,6 +194,7 @@ class Trace:
             end_reason=summary["end_reason"],
             touchdown=summary["touchdown"],
             bounces=int(summary["bounces"]),
+            terminal=self.terminal,
         )
 
 
@@ -364,6 +377,8 @@ def write_trace(
         "max_d_deg": repr(episode.max_d_deg),
         "summary": _to_json(episode.summary()),
     }
+    if episode.terminal is not None:  # the state after the last frame (AIRCRAFT_COLUMNS), for requirements
+        metadata["terminal_state"] = _to_json([float(v) for v in episode.terminal])
     extra = {str(k): v if isinstance(v, str) else _to_json(v) for k, v in (extra_metadata or {}).items()}
 
     with atomic_file(path, sync_dir=True) as out:
