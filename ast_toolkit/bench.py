@@ -223,3 +223,45 @@ def bench_trace(scenario: Scenario, policy: Policy, seed: int = 0, repeats: int 
         size = path.stat().st_size
     return TraceBench(episode.frames, statistics.median(rollouts), statistics.median(writes),
                       statistics.median(reads), size)
+
+
+@dataclass(frozen=True)
+class StlBench:
+    """Robustness of the built-in oracles written as requirements against flying the episode.
+
+    Attributes:
+        frames: frames of the episode (the trace has one sample more: the terminal state).
+        rollout_s: wall seconds to fly it, median of the repeats.
+        evaluate_s: wall seconds to evaluate the five requirements on it (parse, trace build and
+            robustness signals; the deciding sub-formula when falsified), median of the repeats.
+        ratio: median over the repeats of evaluate / rollout, each pair measured side by side.
+        ratios: the per-repeat ratios.
+    """
+
+    frames: int
+    rollout_s: float
+    evaluate_s: float
+    ratio: float
+    ratios: tuple[float, ...]
+
+
+def bench_stl(scenario: Scenario, policy: Policy, seed: int = 0, repeats: int = 5) -> StlBench:
+    """Fly one episode and evaluate the oracles as requirements on it, ``repeats`` times side by side."""
+    from ast_toolkit.requirements import Requirements
+    from ast_toolkit.scenario import oracle_requirements
+
+    specs = [(r["name"], r["formula"], r["description"]) for r in oracle_requirements(scenario)]
+    episode = rollout(policy, scenario, seed)  # warm: trim and executive creation outside the timing
+    Requirements(specs).evaluate_episode(episode)
+    rollouts, evals, ratios = [], [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        episode = rollout(policy, scenario, seed)
+        t1 = time.perf_counter()
+        Requirements(specs).evaluate_episode(episode)
+        t2 = time.perf_counter()
+        rollouts.append(t1 - t0)
+        evals.append(t2 - t1)
+        ratios.append((t2 - t1) / (t1 - t0))
+    return StlBench(episode.frames, statistics.median(rollouts), statistics.median(evals),
+                    statistics.median(ratios), tuple(ratios))

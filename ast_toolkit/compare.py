@@ -29,6 +29,13 @@ successful runs):
 * ``failing cells``: the same for the cells of the episodes in which any failure oracle fired
   (distinct failures, in behaviour terms).
 
+With ``[[requirements]]`` in the scenario, a second table, ARCH-COMP's for requirements, one row per
+(attacker, requirement, and "any": any of them): the falsification rate over the seeds (a seed
+falsifies a requirement when a valid episode has a negative robustness for it), with its
+Clopper-Pearson interval, and the mean and median episodes to the first falsification over the
+seeds that falsified it (episodes in candidate order) (:func:`requirements_table`,
+``compare_requirements.csv``).
+
 The budget is one of two kinds, the same for every campaign: episodes, or environment steps
 (frames of ``fcc.frame_s``; the campaign's ``sim_seconds`` budget), which is fair between
 attackers whose episodes end early (a trip stops the episode) and those whose episodes do not.
@@ -51,6 +58,7 @@ from ast_toolkit.behaviour import covered_cells, failing_cells
 from ast_toolkit.campaign import Campaign, CampaignError
 from ast_toolkit.evaluate import make_evaluator
 from ast_toolkit.fileio import atomic_write_text
+from ast_toolkit.requirements import time_column
 from ast_toolkit.runfolder import (
     EPISODES_FILE,
     RUN_FILE,
@@ -261,6 +269,55 @@ def summarise(out: Path, agents: list[str], seeds: int) -> list[dict[str, object
     return table
 
 
+#: The columns of compare_requirements.csv.
+REQUIREMENT_TABLE_COLUMNS = ("attacker", "requirement", "seeds", "falsified_seeds", "falsification_rate",
+                             "rate_ci_low", "rate_ci_high", "episodes_to_falsify_mean", "episodes_to_falsify_median")
+
+
+def first_falsification(rows: list[dict[str, str]], names: tuple[str, ...]) -> int | None:
+    """Episodes (in candidate order, counted from 1) up to the first valid one that falsified any of
+    the requirements ``names`` (its ``req_<name>_s`` cell set), or None."""
+    for n, row in enumerate(sorted(rows, key=lambda r: int(r["episode"])), start=1):
+        if row.get("valid") == "1" and any(row.get(time_column(name)) for name in names):
+            return n
+    return None
+
+
+def requirements_table(out: Path, agents: list[str], seeds: int, names: tuple[str, ...]) -> list[dict[str, object]]:
+    """One row per (attacker, requirement) and per attacker for "any" requirement
+    (REQUIREMENT_TABLE_COLUMNS), from the run folders' episodes tables; empty without requirements."""
+    if not names:
+        return []
+    table: list[dict[str, object]] = []
+    for agent in agents:
+        runs = [read_csv(run_dir_for(out, agent, seed) / EPISODES_FILE) for seed in range(seeds)]
+        for label, which in [*((n, (n,)) for n in names), ("any", names)]:
+            efforts = [e for e in (first_falsification(rows, which) for rows in runs) if e is not None]
+            low, high = clopper_pearson(len(efforts), seeds)
+            table.append({
+                "attacker": agent, "requirement": label, "seeds": seeds, "falsified_seeds": len(efforts),
+                "falsification_rate": len(efforts) / seeds, "rate_ci_low": low, "rate_ci_high": high,
+                "episodes_to_falsify_mean": mean(efforts) if efforts else None,
+                "episodes_to_falsify_median": median(efforts) if efforts else None,
+            })
+    return table
+
+
+def requirements_markdown(table: list[dict[str, object]]) -> str:
+    """The requirements table as Markdown (ARCH-COMP falsification: rate, mean and median episodes)."""
+    lines = ["## Requirements (ARCH-COMP falsification)", "",
+             "Falsified: the seeds with a valid episode of negative robustness, with the exact (Clopper-Pearson) "
+             "95 % interval; episodes to falsify: the simulations up to the first falsification, mean / median "
+             "over the seeds that falsified the requirement; any: the first falsification of any requirement.", "",
+             "| attacker | requirement | falsified (95 % CI) | episodes to falsify (mean / median) |",
+             "|---|---|---|---|"]
+    for r in table:
+        lines.append(f"| {r['attacker']} | {r['requirement']} | {r['falsified_seeds']}/{r['seeds']} = "
+                     f"{r['falsification_rate']:.0%} [{r['rate_ci_low']:.0%}, {r['rate_ci_high']:.0%}] "
+                     f"| {_cell(r['episodes_to_falsify_mean'])} / {_cell(r['episodes_to_falsify_median'])} |")
+    return "\n".join(lines) + "\n"
+
+
 def _cell(v: object, digits: int = 1) -> str:
     if v is None:
         return "-"
@@ -314,12 +371,23 @@ def to_markdown(table: list[dict[str, object]], scenario: Scenario, budget: Budg
     return "\n".join(lines) + "\n"
 
 
-def write_tables(out: Path, table: list[dict[str, object]], scenario: Scenario, budget: Budget) -> tuple[Path, Path]:
+def write_tables(out: Path, table: list[dict[str, object]], scenario: Scenario, budget: Budget,
+                 req_table: list[dict[str, object]] | None = None) -> tuple[Path, Path]:
+    """compare.csv and compare.md (with ``req_table``, the requirements table too: in compare.md and
+    compare_requirements.csv)."""
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=TABLE_COLUMNS, lineterminator="\n")
     w.writeheader()
     w.writerows({k: ("" if v is None else str(v) if isinstance(v, Censored) else v) for k, v in row.items()}
                 for row in table)
     csv_path = atomic_write_text(Path(out) / "compare.csv", buf.getvalue())
-    md_path = atomic_write_text(Path(out) / "compare.md", to_markdown(table, scenario, budget))
+    md = to_markdown(table, scenario, budget)
+    if req_table:
+        md += "\n" + requirements_markdown(req_table)
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=REQUIREMENT_TABLE_COLUMNS, lineterminator="\n")
+        w.writeheader()
+        w.writerows({k: "" if v is None else v for k, v in row.items()} for row in req_table)
+        atomic_write_text(Path(out) / "compare_requirements.csv", buf.getvalue())
+    md_path = atomic_write_text(Path(out) / "compare.md", md)
     return md_path, csv_path

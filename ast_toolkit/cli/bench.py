@@ -73,6 +73,25 @@ def bench_trace_cmd(
     console.print(f"read:    {b.read_s:.3f} s (checksums, frames against the data digest)", highlight=False)
 
 
+@bench_app.command("stl")
+def bench_stl_cmd(
+    scenario: Annotated[Path | None, typer.Argument(help=SCENARIO_HELP)] = None,
+    repeats: Annotated[int, typer.Option(min=1, help="side-by-side repeats (medians are reported)")] = 5,
+) -> None:
+    """Robustness of the five built-in oracles as STL requirements on a nominal episode, against flying it."""
+    sc = load(scenario)
+    from ast_toolkit.bench import bench_stl
+    from ast_toolkit.policies import NOMINAL
+
+    with console.status("measuring ..."):
+        b = bench_stl(sc, NOMINAL, repeats=repeats)
+    console.print(f"episode: nominal, {b.frames} frames, flown in {b.rollout_s:.3f} s (median)", highlight=False)
+    console.print(f"robustness of the 5 oracles as requirements: {1000 * b.evaluate_s:.1f} ms (median; parse, "
+                  "trace and robustness)", highlight=False)
+    console.print(f"ratio (median of {repeats}): {b.ratio:.2%} of the rollout   per repeat: "
+                  f"{', '.join(f'{r:.2%}' for r in b.ratios)}", highlight=False)
+
+
 @bench_app.command("ray")
 def bench_ray_cmd(
     scenario: Annotated[Path | None, typer.Argument(help=SCENARIO_HELP)] = None,

@@ -300,7 +300,7 @@ def compare(
     """Run every attacker over seeds at one budget and write the comparison table (Markdown and CSV)."""
     from ast_toolkit.agents import AGENTS, AgentError
     from ast_toolkit.campaign import CampaignError, CampaignStopped
-    from ast_toolkit.compare import Budget, run_all, summarise, write_tables
+    from ast_toolkit.compare import Budget, requirements_table, run_all, summarise, write_tables
 
     sc = load(scenario)
     if policy is not None:
@@ -337,6 +337,7 @@ def compare(
         err_console.print("interrupted; run the same command again to continue where it stopped")
         raise typer.Exit(130) from None
     table = summarise(out, names, seeds)
-    md, csv_path = write_tables(out, table, sc, the_budget)
+    req_names = tuple(r.name for r in sc.requirements)
+    md, csv_path = write_tables(out, table, sc, the_budget, requirements_table(out, names, seeds, req_names))
     console.print(md.read_text())
     console.print(f"written: {md} and {csv_path}")
