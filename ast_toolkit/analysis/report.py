@@ -65,6 +65,7 @@ from ast_toolkit.attribution import DISSIMILAR  # noqa: E402
 from ast_toolkit.contract import ORACLES  # noqa: E402
 from ast_toolkit.fileio import atomic_write_bytes, atomic_write_text  # noqa: E402
 from ast_toolkit.mechanism_facts import FACT_COLUMNS  # noqa: E402
+from ast_toolkit.requirements import by_column, rho_column, time_column  # noqa: E402
 from ast_toolkit.runfolder import (  # noqa: E402
     EPISODES_FILE,
     ORACLE_COLUMNS,
@@ -117,6 +118,7 @@ class Failure:
     source: str  # "table" (the attribution or trip facts of episodes.csv), "trace", or "" (unknown)
     trace: str | None  # the trace's path relative to the run folder, None if not traced
     finding: Finding | None
+    detail: str = ""  # a falsified requirement's deciding sub-formula and robustness
 
 
 @dataclass
@@ -131,6 +133,7 @@ class RunData:
     failures: list[Failure] = field(default_factory=list)
     has_facts: bool = True
     has_attribution: bool = True
+    requirements: tuple[str, ...] = ()  # the names of the scenario's requirements, in order
 
     @property
     def label(self) -> str:
@@ -182,7 +185,8 @@ def load_run(path: str | Path) -> RunData:
         for key in ("episode", "generation", "seed"):
             if not re.fullmatch(r"-?\d+", row[key] or ""):
                 raise ReportError(f"{path / EPISODES_FILE}: {key} is {row[key]!r}, expected an integer")
-        for key in ("max_d_deg", "duration_s", *ORACLE_COLUMNS, *FACT_COLUMNS):
+        for key in ("max_d_deg", "duration_s", *ORACLE_COLUMNS, *FACT_COLUMNS,
+                    *(c for r in scenario.requirements for c in (rho_column(r.name), time_column(r.name)))):
             _num(row, key, path / EPISODES_FILE)
         if row["trace"] and (PurePath(row["trace"]).is_absolute() or ".." in PurePath(row["trace"]).parts):
             raise ReportError(f"{path / EPISODES_FILE}: trace {row['trace']!r} is not a path inside the run folder")
@@ -191,7 +195,8 @@ def load_run(path: str | Path) -> RunData:
     except RunFolderError as err:
         raise ReportError(str(err)) from None
     run = RunData(path, info, scenario, rows, gens, has_facts=all(c in names for c in FACT_COLUMNS),
-                  has_attribution=all(c in names for c in ATTRIBUTION_COLUMNS))
+                  has_attribution=all(c in names for c in ATTRIBUTION_COLUMNS),
+                  requirements=tuple(r.name for r in scenario.requirements if rho_column(r.name) in names))
     by_rel: dict[str, Finding] = {}
     for rel in sorted({r["trace"] for r in rows if r["trace"]}):
         try:
@@ -222,6 +227,21 @@ def load_run(path: str | Path) -> RunData:
             time_s=float(times[oracle]), max_d_deg=_num(row, "max_d_deg", path, 0.0),
             mechanism=finding.mechanism if finding is not None else UNKNOWN, source=source, trace=rel,
             finding=finding))
+    # Each falsified requirement of a valid episode is a failure too, named by the requirement.
+    for row in rows:
+        if row["valid"] != "1":
+            continue
+        for name in run.requirements:
+            t_s = _num(row, time_column(name), path / EPISODES_FILE)
+            if t_s is None:
+                continue
+            rho = _num(row, rho_column(name), path / EPISODES_FILE)
+            run.failures.append(Failure(
+                episode=int(row["episode"]), seed=int(row["seed"]), generation=int(row["generation"]),
+                oracle=f"requirement:{name}", time_s=t_s, max_d_deg=_num(row, "max_d_deg", path, 0.0),
+                mechanism=f"requirement: {name}", source="table", trace=row["trace"] or None, finding=None,
+                detail=f"decided by {row.get(by_column(name)) or '?'}, robustness {rho:.4g}"))
+    run.failures.sort(key=lambda f: (f.episode, f.oracle.startswith("requirement:")))
     return run
 
 
@@ -500,7 +520,7 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
                                   default=0.0),
             "episodes_to_first_trip": n_trip, "sim_s_to_first_trip": s_trip,
             "episodes_to_first_failure": n_fail, "sim_s_to_first_failure": s_fail,
-            "failing_episodes": len(r.failures), "invalid_episodes": sum(1 for x in r.rows if x["valid"] != "1"),
+            "failing_episodes": len({f.episode for f in r.failures}), "invalid_episodes": sum(1 for x in r.rows if x["valid"] != "1"),
             "traces": len(r.traces), "trip_facts_in_table": r.has_facts,
             **{f"n_{o}": c for o, c in counts.items()},
         })
@@ -511,7 +531,7 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
         "run": r.label, "episode": f.episode, "seed": f.seed, "generation": f.generation, "oracle": f.oracle,
         "time_s": f.time_s, "max_d_deg": f.max_d_deg, "mechanism": f.mechanism,
         "cause": f.finding.cause if f.finding is not None else None,
-        "causes": f.finding.causes if f.finding is not None else "", "named_from": f.source,
+        "causes": f.finding.causes if f.finding is not None else f.detail, "named_from": f.source,
         "trace": None if f.trace is None else r.command_path(f.trace),
         "trace_command": None if f.trace is not None else f"ast-toolkit trace {r.given_dir} {f.episode}",
     } for r in runs for f in r.failures]
@@ -609,7 +629,7 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
             "episode": f.episode, "run_label": r.label, "max_d_deg": f.max_d_deg, "oracle": f.oracle,
             "time_s": f.time_s, "evidence": f.finding.evidence if f.finding is not None else {},
             "cause": f.finding.cause if f.finding is not None else None,
-            "causes": f.finding.causes if f.finding is not None else "",
+            "causes": f.finding.causes if f.finding is not None else f.detail,
             "representative": None, "trace_command": None, "figure": None}
         if f.trace is None:
             path = r.command_path(f"traces/episode-{f.episode:07d}.mcap")
@@ -651,10 +671,32 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
     _write_csv(data_dir / "failures.csv", failures)
     for name, fig in figures.items():
         atomic_write_bytes(data_dir / f"{name}.png", fig.png)
-    atomic_write_text(out / "summary.md", _markdown(runs, overview, failures, cluster_list, pca_views))
+    req_rows = requirement_summary(runs)
+    if req_rows:
+        data["requirements"] = req_rows
+        _write_csv(data_dir / "requirements.csv", req_rows)
+    atomic_write_text(out / "summary.md", _markdown(runs, overview, failures, cluster_list, pca_views, req_rows))
     page = out / "index.html"
-    atomic_write_text(page, _html(runs, overview, failures, cluster_list, pca_views, figures))
+    atomic_write_text(page, _html(runs, overview, failures, cluster_list, pca_views, figures, req_rows))
     return page
+
+
+def requirement_summary(runs: list[RunData]) -> list[dict[str, Any]]:
+    """Per run and requirement: the valid episodes that falsified it, the episodes up to the first of
+    them (candidate order), and the least robustness over the valid episodes."""
+    out = []
+    for r in runs:
+        ordered = sorted(r.rows, key=lambda x: int(x["episode"]))
+        for name in r.requirements:
+            valid = [x for x in ordered if x["valid"] == "1" and x.get(rho_column(name))]
+            falsified = [n for n, x in enumerate(ordered, start=1)
+                         if x["valid"] == "1" and x.get(time_column(name))]
+            out.append({"run": r.label, "requirement": name, "formula": next(
+                q.formula for q in r.scenario.requirements if q.name == name),
+                "falsified_episodes": len(falsified),
+                "episodes_to_first_falsification": falsified[0] if falsified else None,
+                "min_robustness": min((float(x[rho_column(name)]) for x in valid), default=None)})
+    return out
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
@@ -725,7 +767,7 @@ def _facts_note(runs: list[RunData]) -> str:
             "policy).")
 
 
-def _markdown(runs, overview, failures, clusters, pca_views) -> str:
+def _markdown(runs, overview, failures, clusters, pca_views, req_rows=()) -> str:
     sc = runs[0].scenario
     lines = [f"# Failure report: {sc.name}", "",
              f"Monitor: trip when d > {sc.monitor.threshold_deg:g} deg for {sc.monitor.confirm_frames} frames "
@@ -747,7 +789,17 @@ def _markdown(runs, overview, failures, clusters, pca_views) -> str:
                      f"| {_fmt(o['sim_s_to_first_failure'], 0)} |")
     lines += ["", "Episodes are counted in candidate order up to and including the first valid episode with a "
               "monitor trip (or with any failure oracle); simulated seconds are summed over the same episodes.",
-              "", "## Failure mechanisms", ""]
+              ""]
+    if req_rows:
+        lines += ["## Requirements", "", "Robustness below 0 is a falsification (a failure, listed below with the "
+                  "sub-formula that decided it).", "",
+                  "| run | requirement | formula | falsified episodes | episodes to 1st falsification "
+                  "| least robustness |", "|---|---|---|---|---|---|"]
+        for q in req_rows:
+            lines.append(f"| {q['run']} | {q['requirement']} | `{q['formula']}` | {q['falsified_episodes']} "
+                         f"| {_fmt(q['episodes_to_first_falsification'])} | {_fmt(q['min_robustness'], 4)} |")
+        lines.append("")
+    lines += ["## Failure mechanisms", ""]
     note = _facts_note(runs)
     if note:
         lines += [note, ""]
@@ -799,7 +851,7 @@ def _img(figures: dict[str, Figure], name: str, alt: str) -> str:
             f'src="data:image/png;base64,{b64}"></div>')
 
 
-def _html(runs, overview, failures, clusters, pca_views, figures) -> str:
+def _html(runs, overview, failures, clusters, pca_views, figures, req_rows=()) -> str:
     def e(value: Any) -> str:  # every value read from a file goes through here
         return html.escape(str(value), quote=True)
 
@@ -832,7 +884,18 @@ def _html(runs, overview, failures, clusters, pca_views, figures) -> str:
                  "episodes. Invalid episodes (simulation faults) are never failures.</p>")
     parts.append(_img(figures, "oracle_counts", "episodes per oracle"))
     parts.append(_img(figures, "learning_curves", "learning curves"))
-    n_fail = len(failures)
+    if req_rows:
+        parts.append("<h2>Requirements</h2><p>Robustness below 0 is a falsification (a failure, listed below with "
+                     "the sub-formula that decided it).</p><table><tr><th>run</th><th>requirement</th>"
+                     "<th>formula</th><th>falsified episodes</th><th>episodes to 1st falsification</th>"
+                     "<th>least robustness</th></tr>")
+        for q in req_rows:
+            parts.append(f"<tr><td>{e(q['run'])}</td><td>{e(q['requirement'])}</td><td><code>{e(q['formula'])}"
+                         f"</code></td><td>{e(q['falsified_episodes'])}</td>"
+                         f"<td>{e(_fmt(q['episodes_to_first_falsification']))}</td>"
+                         f"<td>{e(_fmt(q['min_robustness'], 4))}</td></tr>")
+        parts.append("</table>")
+    n_fail = len({(f["run"], f["episode"]) for f in failures})
     parts.append(f"<h2>Failure mechanisms</h2><p>{n_fail} failing episode(s), each trip named by its root "
                  "cause (<code>ast_toolkit/attribution.py</code>: MON's lane re-run with one of COM's factors "
                  "at a time, ranked by the share of d each removes), in "

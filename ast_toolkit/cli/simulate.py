@@ -32,6 +32,13 @@ def simulate(
         fail(str(err))
     ep = rollout(policy, sc, seed)
     console.print(_episode_table(ep, sc, f"{sc.name}: {'nominal' if attack is None else attack} (seed {seed})"))
+    if sc.requirements and ep.valid:
+        from ast_toolkit.requirements import Requirements
+
+        for v in Requirements(sc.requirement_specs()).evaluate_episode(ep):
+            verdict = (f"FALSIFIED at t = {v.time_s:.2f} s by {v.decided_by}" if v.falsified else "satisfied")
+            console.print(f"requirement {v.name}: robustness {v.robustness:.4g}, {verdict}", highlight=False,
+                          soft_wrap=True)
     trip = ep.oracles["monitor_trip"]
     if trip is not None:
         ev = trip.evidence
@@ -54,7 +61,7 @@ def _episode_table(ep, sc: Scenario, title: str) -> Table:
         table.add_row("touchdown", "none")
     table.add_row("bounces", str(ep.bounces))
     table.add_row("max d", f"{ep.max_d_deg:.3f} deg at t = {ep.max_d_time_s:.2f} s (threshold {sc.monitor.threshold_deg:g} deg)")
-    fired = [f"{name} at {ep.oracles[name].time_s:.2f} s" for name in ep.failures]
+    fired = [f"{name} at {ep.oracles[name].time_s:.2f} s" for name in ep.failures if name in ep.oracles]
     table.add_row("oracles fired", ", ".join(fired) if fired else "none")
     if not ep.valid:
         table.add_row("INVALID", f"simulation fault at {ep.oracles['sim_fault'].time_s:.2f} s: not a finding")
