@@ -18,7 +18,7 @@ from ast_toolkit.evaluate import SerialEvaluator
 from ast_toolkit.objectives import OBJECTIVES
 from ast_toolkit.policies import NOMINAL
 from ast_toolkit.policies.attacks import ATTACKS
-from ast_toolkit.requirements import Requirements, RequirementError, parse, signal_trace
+from ast_toolkit.requirements import RequirementError, Requirements, parse, signal_trace
 from ast_toolkit.runfolder import EPISODE_COLUMNS
 from ast_toolkit.scenario import ScenarioError, oracle_requirements, scenario_from_dict
 from ast_toolkit.sim.core import rollout
@@ -117,13 +117,12 @@ def test_a_trace_keeps_the_terminal_state_and_gives_the_same_verdicts(scenario, 
     assert req.evaluate_episode(tr.episode()) == req.evaluate_episode(ep)
     # Without it (an older trace) the formula sees only the frames: the loss of control is not there.
     assert not next(v for v in req.evaluate(tr.__getitem__, None) if v.name == "no_loss_of_control").falsified
-    assert signal_trace(tr.__getitem__, tr.terminal, ["d_deg"]) is not None
+    # The signal trace has one sample more than the frames: the terminal state's.
+    rho = parse("always (t_s < 1000)").robustness_signal(signal_trace(tr.__getitem__, tr.terminal, ["t_s"]))
+    assert rho.size == tr.frames + 1 and rho[-1] == pytest.approx(1000.0 - ep.terminal[0])
 
 
 def _scenario_file(tmp_path, requirements, campaign=None):
-    data = {"requirements": requirements}
-    if campaign:
-        data["campaign"] = campaign
     lines = []
     if campaign:
         lines.append("[campaign]")
@@ -227,3 +226,35 @@ def test_the_default_scenario_documents_the_oracles_as_requirements(scenario):
     text = DEFAULT_SCENARIO.read_text()
     for r in oracle_requirements(scenario):
         assert f'# formula = "{r["formula"]}"' in text
+
+
+def test_compare_prints_the_arch_comp_table_for_requirements(tmp_path):
+    data = json.loads(json.dumps(SHORT))
+    data["campaign"].pop("backend")
+    path = tmp_path / "short.toml"
+    path.write_text(scenario_from_dict(data).to_toml())
+    out = tmp_path / "cmp"
+    result = runner.invoke(app, ["compare", str(path), "--agents", "random,cmaes", "--seeds", "2", "--budget", "4",
+                                 "--workers", "1", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    with open(out / "compare_requirements.csv", newline="") as f:
+        table = list(csv.DictReader(f))
+    assert [(r["attacker"], r["requirement"]) for r in table] == [
+        (a, n) for a in ("random", "cmaes") for n in ("d_small", "no_tail_strike", "any")]
+    for r in table:
+        efforts = []
+        for s in range(2):
+            with open(out / r["attacker"] / f"seed-{s}" / "episodes.csv", newline="") as f:
+                rows = list(csv.DictReader(f))
+            names = ("d_small", "no_tail_strike") if r["requirement"] == "any" else (r["requirement"],)
+            if (e := first_falsification(rows, names)) is not None:
+                efforts.append(e)
+        assert int(r["falsified_seeds"]) == len(efforts) and float(r["falsification_rate"]) == len(efforts) / 2
+        assert (r["episodes_to_falsify_median"] == "") == (not efforts)
+        if efforts:
+            assert float(r["episodes_to_falsify_mean"]) == np.mean(efforts)
+            assert float(r["episodes_to_falsify_median"]) == np.median(efforts)
+    assert any(r["requirement"] == "d_small" and r["falsified_seeds"] == "2" for r in table)
+    md = (out / "compare.md").read_text()
+    assert "## Requirements (ARCH-COMP falsification)" in md and "| random | d_small | 2/2 = 100% [" in md
+    assert "ARCH-COMP falsification" in result.output
