@@ -98,7 +98,8 @@ def parse(formula: str) -> sentil.Formula:
                                f"{', '.join(COLUMNS)}", col) from None
     unknown = [v for v in phi.variables if v not in COLUMN_INDEX]
     if unknown:
-        col = formula.find(unknown[0]) + 1 or None
+        m = re.search(rf"(?<![A-Za-z0-9_]){re.escape(unknown[0])}(?![A-Za-z0-9_])", formula)
+        col = m.start() + 1 if m else None
         raise RequirementError(
             f"unknown signal {unknown[0]!r} at column {col}; the signals allowed are the episode columns: "
             f"{', '.join(COLUMNS)}", col)

@@ -642,6 +642,9 @@ def _what_allowed(field: FieldInfo) -> str:
         lengths = {type(m).__name__: m for m in field.metadata}
         if any(getattr(m, "pattern", None) == SLUG_PATTERN for m in field.metadata):
             return f"must be {_SLUG_TEXT}, 1 to {_max_len(field)} characters"
+        shape = (field.json_schema_extra or {}).get("shape") if isinstance(field.json_schema_extra, dict) else None
+        if shape is not None and "MaxLen" in lengths:  # a pattern with a length: say both
+            return f"must be {shape}, at most {lengths['MaxLen'].max_length} characters"
         if "MaxLen" in lengths:
             low = lengths["MinLen"].min_length if "MinLen" in lengths else 0
             return f"must be a string of {low} to {lengths['MaxLen'].max_length} characters"

@@ -66,7 +66,15 @@ from mcap_protobuf.decoder import DecoderFactory
 from mcap_protobuf.schema import build_file_descriptor_set
 
 import ast_toolkit
-from ast_toolkit.contract import AIRCRAFT_COLUMNS, COLUMN_INDEX, COLUMNS, ORACLES, Episode, Event
+from ast_toolkit.contract import (
+    AIRCRAFT_COLUMNS,
+    COLUMN_INDEX,
+    COLUMNS,
+    ORACLES,
+    REQUIREMENT_EVENT,
+    Episode,
+    Event,
+)
 from ast_toolkit.fileio import atomic_file, json_default
 from ast_toolkit.policies import Policy
 from ast_toolkit.scenario import Scenario, ScenarioError, scenario_from_dict
@@ -100,7 +108,8 @@ _MAGIC = b"\x89MCAP0\r\n"
 #: The footer record: opcode (1 byte), length (8), summary_start and summary_offset_start (8 each),
 #: summary_crc (4).
 _FOOTER_BYTES = 1 + 8 + 8 + 8 + 4
-_LOG_LEVELS = {"sim_fault": Log.ERROR, **{name: Log.WARNING for name in ORACLES if name != "sim_fault"}}
+_LOG_LEVELS = {"sim_fault": Log.ERROR, REQUIREMENT_EVENT: Log.WARNING,
+               **{name: Log.WARNING for name in ORACLES if name != "sim_fault"}}
 
 
 class TraceError(ValueError):
