@@ -40,7 +40,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from ast_toolkit.contract import ORACLES, Mode
+from ast_toolkit.contract import ORACLES, REQUIREMENT_EVENT, Mode
 from ast_toolkit.fileio import atomic_path
 from ast_toolkit.traces.mcap_io import Trace, TraceError, event_text, read_metadata
 
@@ -225,7 +225,7 @@ def log_trace(trace: Trace, rec: rr.RecordingStream) -> None:
     if trace.events:
         levels = [
             rr.TextLogLevel.ERROR if ev.kind == "sim_fault"
-            else rr.TextLogLevel.WARN if ev.kind in ORACLES else rr.TextLogLevel.INFO
+            else rr.TextLogLevel.WARN if ev.kind in ORACLES or ev.kind == REQUIREMENT_EVENT else rr.TextLogLevel.INFO
             for ev in trace.events
         ]
         rec.send_columns(
