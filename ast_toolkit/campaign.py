@@ -11,7 +11,11 @@ written atomically, so an interruption at any moment leaves it consistent, and `
 (:mod:`ast_toolkit.resume`) continues from the last completed generation and ends with the same
 files as an uninterrupted run. Traces are saved of failures and of each generation's best (and of
 each candidate group's best, the group in the trace's metadata), chosen by
-:mod:`ast_toolkit.trace_choice`; the fitness is one of :mod:`ast_toolkit.objectives`.
+:mod:`ast_toolkit.trace_choice`; the fitness is one of :mod:`ast_toolkit.objectives`. The scenario's
+``[[requirements]]`` (:mod:`ast_toolkit.requirements`) are evaluated here, in the campaign's process,
+on every valid episode: their robustness, time and deciding sub-formula are columns of the row, a
+falsified one is an event of the episode (so a failure for the counters, the trace choice and the
+trace), and with ``campaign.objective = "robustness"`` the same verdicts give the fitness.
 
 Invalid episodes (the ``sim_fault`` oracle fired, or the rollout raised, or its worker died) are
 never findings: they count in the budget and have a row (``valid`` 0, ``invalid_reason``,
