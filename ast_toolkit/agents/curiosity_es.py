@@ -42,8 +42,10 @@ Variants (keys of the config; the defaults are the ICM with learned features and
   over the generation's transitions, before training) is the collapse diagnostic either way.
 * ``normalise = "rank"``: each term is replaced by its centred rank in the population (ties share
   their mean rank; values in [-0.5, 0.5], Salimans et al. 2017) before mixing, instead of z-scores:
-  a single trip under the sparse objective no longer outweighs every curiosity difference by z ~ 5,
-  and a curiosity spread that has decayed to noise is not blown up to unit variance.
+  each term keeps its order and loses its scale, so an outlier in either cannot dominate (one trip
+  among 28 under the sparse objective has z = 5.2, rank 0.5). Centred ranks of n distinct values
+  have a standard deviation of about 0.29 where z-scores have 1: at the same learning rate the ES
+  steps about 0.29 times as far.
 
 Invalid episodes (``Result.valid`` False) are ranked with the campaign's penalty fitness (the
 generation's worst valid fitness), no curiosity bonus, and never train the curiosity model (nor
