@@ -218,7 +218,14 @@ def verdict_row(names: tuple[str, ...], verdicts: list[Verdict] | None) -> dict[
 
 def robustness_fitness(verdicts: list[Verdict], name: str | None) -> float:
     """Minus the robustness of requirement ``name``, or of the least robust of ``verdicts``: the
-    fitness of ``campaign.objective = "robustness"`` (> 0: falsified)."""
+    fitness of ``campaign.objective = "robustness"`` (> 0: falsified).
+
+    Raises:
+        ValueError: no verdicts (a scenario without ``[[requirements]]``; the scenario schema
+            refuses that objective without them).
+    """
+    if not verdicts:
+        raise ValueError('campaign.objective = "robustness" needs at least one [[requirements]] table')
     if name is not None:
         return -next(v.robustness for v in verdicts if v.name == name)
     return -min(v.robustness for v in verdicts)

@@ -1,6 +1,7 @@
 """The defaults must make search worth doing (DESIGN section 2, issue 2 item 9)."""
 
 import numpy as np
+import pytest
 
 from ast_toolkit.policies.attacks import BangBang, Bounce, Integrator, Noise
 from ast_toolkit.sim.core import rollout
@@ -102,7 +103,11 @@ def test_the_objectives_on_a_trip_and_on_the_nominal_flight(scenario, nominal_ma
     from ast_toolkit.objectives import OBJECTIVES, sustained_d
 
     tripped = rollout(BangBang(amplitude=1.0, half_period_frames=1, delay=1.0), scenario, 0)
-    f = {name: (fn(tripped, scenario), fn(nominal_max_delay, scenario)) for name, fn in OBJECTIVES.items()}
+    # "robustness" is of the scenario's requirements (tests/test_requirements.py); this one has none.
+    with pytest.raises(ValueError, match=r"needs at least one \[\[requirements\]\]"):
+        OBJECTIVES["robustness"](tripped, scenario)
+    f = {name: (fn(tripped, scenario), fn(nominal_max_delay, scenario)) for name, fn in OBJECTIVES.items()
+         if name != "robustness"}
     # The sparse objective is 1 on the trip and 0 elsewhere, however close the nominal came.
     assert f["trip"] == (1.0, 0.0)
     assert f["sustained_d"][0] > scenario.monitor.threshold_deg > f["sustained_d"][1] > 0.0
