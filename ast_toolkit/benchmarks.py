@@ -583,9 +583,10 @@ def mutants_markdown(results: list[MutantRun], bench: Benchmark, command: str) -
         "",
         f"Manifest: `{bench.path.name}`. Each campaign stops at its first monitor trip or its budget. A mutant is "
         "found when it trips in at least one seed; the mutation score is over the trippable mutants flown. The "
-        "control (identical lanes, no MON delay) must never trip. Mechanism: the rules of "
-        "`ast_toolkit.analysis.mechanism` on the first trip; cause: the episodes table's `cause` column "
-        "(root-cause attribution) against the planted factor, `-` where the table has none.",
+        "control (identical lanes, no MON delay) must never trip. Mechanism: the first trip's, as "
+        "`ast_toolkit.analysis.mechanism.classify_row` names it (the root-cause attribution's name; the rules "
+        "for a run folder without the attribution's columns); cause: the episodes table's `cause` column (the "
+        "top factor of the attribution) against the planted factor, `-` where the table has none.",
         "",
         "| attacker | mutation score | episodes to 1st trip (median) | control tripped | cause = planted |",
         "|---|---|---|---|---|",
