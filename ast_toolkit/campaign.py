@@ -298,6 +298,15 @@ class Campaign:
             info["stop_reason"] = self.stop_reason
         rf.write_run_json(self.run_dir, info)
 
+    def finish(self) -> None:
+        """Mark the campaign finished now: run.json's status says ``finished``, with the counts so far.
+
+        :meth:`run` does this at the budget; a caller flying generations itself with :meth:`step`
+        (and stopping early, before the budget) calls it when it stops. A finished campaign can
+        still be resumed with a larger budget.
+        """
+        self._write_run_json("finished")
+
     # -- the loop -----------------------------------------------------------------------------
 
     @property
@@ -337,7 +346,7 @@ class Campaign:
         finally:
             if self._evaluator is None:
                 evaluator.close()
-        self._write_run_json("finished")
+        self.finish()
         return json.loads((self.run_dir / rf.RUN_FILE).read_text())
 
     def _check_invalid_streak(self) -> None:
