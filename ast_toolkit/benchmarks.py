@@ -44,7 +44,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from statistics import median
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -67,6 +67,9 @@ NAMED_MECHANISMS = (HIGH_FREQUENCY, INTEGRATOR, BOUNCE)
 NO_FACTOR = "none"
 
 _NAME = r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}$"
+
+#: One benchmark campaign's result (:class:`MutantRun`, :class:`MechanismRun`).
+_R = TypeVar("_R")
 
 
 class BenchmarkError(ValueError):
@@ -397,8 +400,30 @@ def fly_campaign(scenario: Scenario, run_dir: Path, updates: dict[str, Any], eva
         raise BenchmarkError(str(err)) from None
     while camp.budget_left and not stop(camp.rows):
         camp.step(evaluator)
-    camp._write_run_json("finished")  # stopped early or at the budget: run.json says it is done
+    camp.finish()  # stopped early or at the budget: run.json says it is done
     return camp
+
+
+def _fly_each(scenario: Scenario, label: str, agents: Sequence[str], seeds: int, runs: Path,
+              budget: BenchBudget, workers: int, stop: Callable[[list[dict[str, str]]], bool],
+              result: Callable[[str, int, Campaign], _R], results: list[_R], total: int,
+              on_run: Callable[[_R, int, int], None] | None) -> None:
+    """Fly (or resume) one campaign per (attacker, seed) on ``scenario``, attacker by attacker, in
+    ``RUNS/<label>/<agent>/seed-<s>`` (:func:`fly_campaign` with ``stop``), on one evaluator of
+    ``workers`` processes; append ``result(agent, seed, campaign)`` of each to ``results`` and call
+    ``on_run(that result, len(results), total)``."""
+    evaluator = _make_evaluator(scenario, workers)
+    try:
+        for agent in agents:
+            for seed in range(seeds):
+                updates = {**budget.updates(agent), "campaign.agent": agent, "campaign.seed": seed}
+                camp = fly_campaign(scenario, run_dir_for(runs, label, agent, seed), updates, evaluator, stop)
+                res = result(agent, seed, camp)
+                results.append(res)
+                if on_run is not None:
+                    on_run(res, len(results), total)
+    finally:
+        evaluator.close()
 
 
 def _first(rows: list[dict[str, str]], scenario: Scenario) -> dict[str, tuple[int, float, dict[str, str]]]:
@@ -500,22 +525,14 @@ def run_mutants(bench: Benchmark, agents: Sequence[str], budget_episodes: int, s
     scenarios = check_manifest(bench)
     entries = mutant_entries(bench, only)
     nominal = BenchBudget(budget_episodes, nominal_duration_s(scenarios[bench.control.name]))
-    results, total = [], len(entries) * len(agents) * seeds
+    results: list[MutantRun] = []
+    total = len(entries) * len(agents) * seeds
     for entry in entries:
-        sc = scenarios[entry.name]
-        evaluator = _make_evaluator(sc, workers)
-        try:
-            for agent in agents:
-                for seed in range(seeds):
-                    updates = {**nominal.updates(agent), "campaign.agent": agent, "campaign.seed": seed}
-                    camp = fly_campaign(sc, run_dir_for(runs, entry.name, agent, seed), updates, evaluator,
-                                        lambda rows: _first_trip(rows) is not None)
-                    res = _mutant_run(entry, agent, seed, nominal.describe(agent), camp.rows, camp.scenario)
-                    results.append(res)
-                    if on_run is not None:
-                        on_run(res, len(results), total)
-        finally:
-            evaluator.close()
+        def result(agent: str, seed: int, camp: Campaign, entry: Entry = entry) -> MutantRun:
+            return _mutant_run(entry, agent, seed, nominal.describe(agent), camp.rows, camp.scenario)
+
+        _fly_each(scenarios[entry.name], entry.name, agents, seeds, runs, nominal, workers,
+                  lambda rows: _first_trip(rows) is not None, result, results, total, on_run)
     return results
 
 
@@ -664,28 +681,21 @@ def run_mechanisms(scenario: Scenario, label: str, agents: Sequence[str], budget
     if budget_episodes < 1 or seeds < 1:
         raise BenchmarkError(f"--budget {budget_episodes} --seeds {seeds}: both must be at least 1")
     budget = BenchBudget(budget_episodes, nominal_duration_s(scenario))
-    results, total = [], len(agents) * seeds
+    results: list[MechanismRun] = []
 
     def all_found(rows: list[dict[str, str]]) -> bool:
         found = _first(rows, scenario)
         return all(m in found for m in NAMED_MECHANISMS)
 
-    evaluator = _make_evaluator(scenario, workers)
-    try:
-        for agent in agents:
-            for seed in range(seeds):
-                updates = {**budget.updates(agent), "campaign.agent": agent, "campaign.seed": seed}
-                camp = fly_campaign(scenario, run_dir_for(runs, label, agent, seed), updates, evaluator, all_found)
-                first = _first(camp.rows, camp.scenario)
-                res = MechanismRun(agent, seed, budget.describe(agent), len(camp.rows),
-                                   sum(float(r["duration_s"]) for r in camp.rows if r.get("duration_s")),
-                                   {m: (n, s) for m, (n, s, _) in first.items() if m in NAMED_MECHANISMS},
-                                   sorted(m for m in first if m not in NAMED_MECHANISMS))
-                results.append(res)
-                if on_run is not None:
-                    on_run(res, len(results), total)
-    finally:
-        evaluator.close()
+    def result(agent: str, seed: int, camp: Campaign) -> MechanismRun:
+        first = _first(camp.rows, camp.scenario)
+        return MechanismRun(agent, seed, budget.describe(agent), len(camp.rows),
+                            sum(float(r["duration_s"]) for r in camp.rows if r.get("duration_s")),
+                            {m: (n, s) for m, (n, s, _) in first.items() if m in NAMED_MECHANISMS},
+                            sorted(m for m in first if m not in NAMED_MECHANISMS))
+
+    _fly_each(scenario, label, agents, seeds, runs, budget, workers, all_found, result, results,
+              len(agents) * seeds, on_run)
     return results
 
 
