@@ -1,13 +1,17 @@
-"""Shared fixtures: the default scenario and a cache of episodes flown against the real JSBSim."""
+"""Shared fixtures: the default scenario, a cache of episodes flown against the real JSBSim, and the
+check that a campaign interrupted and resumed flies what an uninterrupted one flies."""
 
 from __future__ import annotations
 
 import os
 import secrets
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import pytest
 
+from ast_toolkit.campaign import Campaign
+from ast_toolkit.evaluate import SerialEvaluator
 from ast_toolkit.policies import NOMINAL, ConstantPolicy
 from ast_toolkit.scenario import Scenario, load_scenario
 from ast_toolkit.sim.core import rollout
@@ -34,3 +38,27 @@ def nominal(scenario):
 @pytest.fixture(scope="session")
 def nominal_max_delay(scenario):
     return rollout(ConstantPolicy(0.0, 1.0), scenario, 0)
+
+
+@pytest.fixture
+def resumed_flies_the_whole(tmp_path) -> Callable[..., list[str]]:
+    """``check(short, episodes, part, files)``: fly ``short(episodes)`` (a scenario of that budget)
+    in one go in ``tmp_path/whole``; fly ``short(part)`` in ``tmp_path/part``, then resume it there
+    with the budget raised to ``episodes``; assert that candidates.jsonl holds ``episodes`` lines
+    and that it and each of ``files`` read the same in both folders. Returns the uninterrupted
+    campaign's candidates.jsonl lines (one JSON object per episode)."""
+
+    def check(short: Callable[[int], Scenario], episodes: int, part: int, files: Sequence[str] = ()) -> list[str]:
+        assert 0 < part < episodes
+        whole = short(episodes)
+        Campaign.start(whole, tmp_path / "whole", SerialEvaluator(whole)).run()
+        first = short(part)
+        Campaign.start(first, tmp_path / "part", SerialEvaluator(first)).run()
+        Campaign.resume(tmp_path / "part", {"campaign.episodes": episodes}, SerialEvaluator(whole)).run()
+        lines = [(tmp_path / d / "candidates.jsonl").read_text().splitlines() for d in ("whole", "part")]
+        assert len(lines[0]) == episodes and lines[0] == lines[1]
+        for name in files:
+            assert (tmp_path / "part" / name).read_text() == (tmp_path / "whole" / name).read_text(), name
+        return lines[0]
+
+    return check

@@ -222,19 +222,12 @@ def test_a_short_campaign_on_the_default_scenario_trips_the_monitor(tmp_path):
     assert traced and replay_trace(read_trace(tmp_path / "run" / traced[0])).identical
 
 
-def test_a_resumed_campaign_asks_what_an_uninterrupted_one_asks(tmp_path):
+def test_a_resumed_campaign_asks_what_an_uninterrupted_one_asks(resumed_flies_the_whole):
     """The flights live in history.jsonl (append-only); the resumed archive is the same one."""
     def short(episodes):
         data = {**SHORT.to_dict(), "campaign": {"agent": "go_explore", "episodes": episodes, "seed": 2,
                                                  "backend": "serial", "params": {"population": 2}}}
         return scenario_from_dict(data)
 
-    whole = short(6)
-    Campaign.start(whole, tmp_path / "whole", SerialEvaluator(whole)).run()
-    part = short(4)
-    Campaign.start(part, tmp_path / "part", SerialEvaluator(part)).run()
-    Campaign.resume(tmp_path / "part", {"campaign.episodes": 6}, SerialEvaluator(whole)).run()
-    lines = [(tmp_path / d / "candidates.jsonl").read_text().splitlines() for d in ("whole", "part")]
-    assert len(lines[0]) == 6 and lines[0] == lines[1]
-    assert any(json.loads(x)["policy"]["params"]["segments"][-1][0] > 0 for x in lines[0])  # returns among them
-    assert (tmp_path / "part" / "history.jsonl").read_text() == (tmp_path / "whole" / "history.jsonl").read_text()
+    lines = resumed_flies_the_whole(short, 6, 4, files=("history.jsonl",))
+    assert any(json.loads(x)["policy"]["params"]["segments"][-1][0] > 0 for x in lines)  # returns among them

@@ -9,8 +9,6 @@ import pytest
 
 from ast_toolkit.agents import AgentError, make_agent
 from ast_toolkit.agents.base import Result
-from ast_toolkit.campaign import Campaign
-from ast_toolkit.evaluate import SerialEvaluator
 from ast_toolkit.policies import policy_from_spec
 from ast_toolkit.policies.params import parameterisation
 from ast_toolkit.scenario import scenario_from_dict
@@ -108,7 +106,7 @@ def test_the_portfolio_needs_its_own_parameterisation():
         make_agent("portfolio", {}, parameterisation("mlp"), 0)
 
 
-def test_a_resumed_portfolio_campaign_flies_what_an_uninterrupted_one_flies(tmp_path):
+def test_a_resumed_portfolio_campaign_flies_what_an_uninterrupted_one_flies(resumed_flies_the_whole):
     def short(episodes):
         data = {**SHORT.to_dict(), "campaign": {
             "agent": "portfolio", "episodes": episodes, "seed": 3, "backend": "serial",
@@ -116,15 +114,6 @@ def test_a_resumed_portfolio_campaign_flies_what_an_uninterrupted_one_flies(tmp_
                                 {"agent": "cmaes", "params": {"population": 2}}]}}}
         return scenario_from_dict(data)
 
-    whole = short(8)
-    Campaign.start(whole, tmp_path / "whole", SerialEvaluator(whole)).run()
-    part = short(4)
-    Campaign.start(part, tmp_path / "part", SerialEvaluator(part)).run()
-    Campaign.resume(tmp_path / "part", {"campaign.episodes": 8}, SerialEvaluator(whole)).run()
-    lines = [(tmp_path / d / "candidates.jsonl").read_text().splitlines() for d in ("whole", "part")]
-    assert len(lines[0]) == 8 and lines[0] == lines[1]
-    kinds = [json.loads(x)["policy"]["kind"] for x in lines[0]]
+    lines = resumed_flies_the_whole(short, 8, 4, files=("history.jsonl", "episodes.csv"))
+    kinds = [json.loads(x)["policy"]["kind"] for x in lines]
     assert kinds == ["branch", "branch", "fourier", "fourier"] * 2
-    assert (tmp_path / "part" / "history.jsonl").read_text() == (tmp_path / "whole" / "history.jsonl").read_text()
-    rows = (tmp_path / "whole" / "episodes.csv").read_text()
-    assert rows == (tmp_path / "part" / "episodes.csv").read_text()
