@@ -183,6 +183,37 @@ def test_the_policies_depend_on_the_contract_and_the_file_codec_only():
         assert graph[m] <= policies | {"ast_toolkit.contract", "ast_toolkit.fileio"}, (m, graph[m] - policies)
 
 
+def _registering_modules(package_dir: Path, package: str) -> set[str]:
+    """The modules of ``package_dir`` that define a class decorated ``@register`` (an attacker)."""
+    found = set()
+    for path in sorted(package_dir.glob("*.py")):
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for cls in (n for n in tree.body if isinstance(n, ast.ClassDef)):
+            names = {d.id if isinstance(d, ast.Name) else getattr(d, "attr", None) for d in cls.decorator_list}
+            if "register" in names:
+                found.add(f"{package}.{path.stem}")
+    return found
+
+
+def _declared_kinds(package_dir: Path, package: str) -> list[tuple[str, str]]:
+    """(kind, module) for every class of ``package_dir``'s modules that sets a non-empty ``kind``."""
+    declared = []
+    for path in sorted(package_dir.rglob("*.py")):
+        module = ".".join([package, *path.relative_to(package_dir).with_suffix("").parts]).removesuffix(".__init__")
+        tree = ast.parse(path.read_text(), filename=str(path))
+        for cls in (n for n in tree.body if isinstance(n, ast.ClassDef)):
+            for stmt in cls.body:
+                if isinstance(stmt, ast.Assign):
+                    targets, value = [t.id for t in stmt.targets if isinstance(t, ast.Name)], stmt.value
+                elif isinstance(stmt, ast.AnnAssign) and isinstance(stmt.target, ast.Name):
+                    targets, value = [stmt.target.id], stmt.value
+                else:
+                    continue
+                if targets == ["kind"] and isinstance(value, ast.Constant) and value.value:
+                    declared.append((value.value, module))
+    return declared
+
+
 def test_the_attackers_analysis_and_trace_reader_load_neither_jsbsim_nor_the_simulator():
     code = textwrap.dedent("""
         import importlib, json, sys
@@ -199,7 +230,10 @@ def test_the_attackers_analysis_and_trace_reader_load_neither_jsbsim_nor_the_sim
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=PACKAGE_ROOT.parent)
     assert out.returncode == 0, out.stderr
     got = json.loads(out.stdout.strip().splitlines()[-1])
-    assert len(got["attackers"]) == 16 and "ast_toolkit.agents.sac" in got["attackers"]
+    # Every module that registers an attacker is in the registry (agents/__init__.py imports it), so
+    # every attacker was checked; and the registry holds nothing else.
+    assert got["attackers"] == sorted(_registering_modules(PACKAGE_ROOT / "agents", "ast_toolkit.agents"))
+    assert "ast_toolkit.agents.sac" in got["attackers"]
     assert got["loaded"] == []
 
 
@@ -209,14 +243,12 @@ def test_the_policy_registry_is_full_from_the_base_module_alone_with_no_lazy_imp
             "print(json.dumps({k: c.__module__ for k, c in POLICIES.items()}))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=PACKAGE_ROOT.parent)
     assert out.returncode == 0, out.stderr
-    defined = {}
-    for module in ("attacks", "branch", "event", "nominal", "params"):
-        tree = ast.parse((PACKAGE_ROOT / "policies" / f"{module}.py").read_text())
-        for cls in (n for n in tree.body if isinstance(n, ast.ClassDef)):
-            for stmt in cls.body:
-                if isinstance(stmt, ast.Assign) and [t.id for t in stmt.targets if isinstance(t, ast.Name)] == ["kind"]:
-                    defined[stmt.value.value] = f"ast_toolkit.policies.{module}"
-    assert len(defined) == 16 and json.loads(out.stdout) == defined
+    # Every kind a module of the package declares is registered, by the module that declares it, once;
+    # and no kind is registered that the package does not declare.
+    declared = _declared_kinds(PACKAGE_ROOT / "policies", "ast_toolkit.policies")
+    kinds = [k for k, _ in declared]
+    assert "constant_action" in kinds and not {k for k in kinds if kinds.count(k) > 1}, kinds
+    assert json.loads(out.stdout) == dict(declared)
 
 
 def test_the_trace_package_imports_nothing_of_the_simulator():
