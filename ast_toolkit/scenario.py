@@ -363,7 +363,7 @@ class CampaignConfig(_Section):
     same meaning."""
 
     agent: str = _field(
-        "cmaes", "Attacker name: one of those `ast-toolkit agents` lists (the README's attackers table).",
+        "portfolio", "Attacker name: one of those `ast-toolkit agents` lists (the README's attackers table).",
         min_length=1, max_length=50, pattern=SLUG_PATTERN)
     policy: Literal["mlp", "linear", "fourier", "tone", "event"] | None = _field(
         None, 'Candidate policies: "mlp" (closed loop, 322 weights with hidden = 16), "linear" (closed loop, '
@@ -374,7 +374,7 @@ class CampaignConfig(_Section):
     hidden: int = _field(16, "Hidden units of the mlp policy, and of each of the two layers of the SAC actor.",
                          ge=1, le=256)
     harmonics: int = _field(4, "Frequencies of the fourier policy (log-spaced, 0.2 to 45 Hz).", ge=1, le=32)
-    episodes: int = _field(400, "Budget in episodes; 0 = no limit (then sim_seconds must be set).",
+    episodes: int = _field(300, "Budget in episodes; 0 = no limit (then sim_seconds must be set).",
                            ge=0, le=10_000_000)
     sim_seconds: float = _field(0.0, "Budget in simulated seconds; 0 = no limit.", ge=0.0,
                                 note="The campaign stops at the first generation that reaches either budget.")
@@ -422,7 +422,11 @@ class CampaignConfig(_Section):
     params: dict[str, Any] = _field(
         dict, "The attacker's hyper-parameters, by name; each attacker checks its own (an unknown or bad key "
         'is an error naming it). See README "Attackers" for every attacker\'s keys and defaults. Numbers must '
-        "be finite.", example={"sigma": 0.5})
+        "be finite. The default attacker, portfolio, takes arms, a list of tables (agent, policy, params, "
+        "share); left out, its arms are those of the example below (uncommented, it flies the same campaign).",
+        example={"arms": [{"agent": "cmaes", "policy": "fourier", "share": 1.0},
+                          {"agent": "cmaes", "policy": "tone", "share": 1.0},
+                          {"agent": "random", "policy": "event", "share": 2.0}]})
 
     @field_validator("address", mode="after")
     @classmethod

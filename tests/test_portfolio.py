@@ -117,3 +117,29 @@ def test_a_resumed_portfolio_campaign_flies_what_an_uninterrupted_one_flies(resu
     lines = resumed_flies_the_whole(short, 8, 4, files=("history.jsonl", "episodes.csv"))
     kinds = [json.loads(x)["policy"]["kind"] for x in lines]
     assert kinds == ["branch", "branch", "fourier", "fourier"] * 2
+
+
+def test_the_default_scenario_flies_the_portfolio_and_its_example_arms_are_the_default_arms():
+    # The documented example, uncommented, must fly the same campaign as leaving the arms out.
+    import tomllib
+
+    from ast_toolkit.agents.portfolio import PortfolioConfig
+    from ast_toolkit.scenario import default_scenario_toml
+
+    text = default_scenario_toml()
+    head = text.index("[campaign.params]\n")
+    block = text[head:text.index("\n\n", head)]
+    uncommented = "\n".join(line[2:] if line.startswith("# ") else line for line in block.splitlines())
+    arms = tomllib.loads(uncommented)["campaign"]["params"]["arms"]
+    assert PortfolioConfig(arms=arms) == PortfolioConfig()
+    assert [(a.agent, a.policy, a.share) for a in PortfolioConfig().arms] == [
+        ("cmaes", "fourier", 1.0), ("cmaes", "tone", 1.0), ("random", "event", 2.0)]
+    assert tomllib.loads(text)["campaign"]["agent"] == "portfolio"
+    # Generations of 12 (cmaes, dimension 18), 7 (cmaes, dimension 3) and 10 (random): episodes per
+    # share after each: [12, 0, 0] [12, 7, 0] [12, 7, 5] [12, 7, 10] [12, 14, 10] [12, 14, 15].
+    agent = make_agent("portfolio", {}, SPACE, 0)
+    order = []
+    for _ in range(6):
+        _tell_all(agent)
+        order.append(agent.spaces[agent.current])
+    assert order == ["fourier", "tone", "event", "event", "tone", "event"]

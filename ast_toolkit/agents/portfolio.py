@@ -1,12 +1,17 @@
 """A portfolio of attackers that switches between them, generation by generation.
 
-No one search finds every mechanism: a search over signals of time (CMA-ES on ``fourier``)
-climbs d to the high-frequency and integrator trips within tens of episodes, but cannot express
-"pull at the contact"; the branching search (``go_explore``) stands at the contact and tries again,
-and finds the landing bounce, but spends its budget around the touchdown. The portfolio runs
-several attackers side by side, each on its own parameterisation and with its own state, and gives
-each generation to the arm that has used the least of its share of the episodes so far (ties: the
-first arm). So with two arms of share 1 each gets half of the budget, in alternating generations.
+No one search finds every mechanism. Measured on the default scenario (``ast-toolkit bench
+mechanisms``, 3 seeds; reports/issue17/measurements.md): CMA-ES on ``fourier`` climbs d to the
+integrator-drift trip within tens of episodes, but reaches the high-frequency trip only after 168 to
+478 episodes and the mode mismatch in none of the 3 seeds in 1,000; CMA-ES on ``tone`` (amplitude,
+frequency, delay: 3 numbers) reaches the high-frequency corner (the top frequency, full amplitude,
+the largest delay) within 32 to 59 episodes; and no climb on d leads to the mode mismatch, whose
+near misses hold d well below the threshold: random event-timed candidates (``event``) trip it about
+once in 40 to 130 episodes, where CMA-ES on ``event`` tripped none of 120 and MAP-Elites on ``event``
+one in 60 to 200. The portfolio runs several attackers side by side, each on its own
+parameterisation and with its own state, and gives each generation to the arm that has used the
+least of its share of the episodes so far (ties: the first arm). The default arms are those three
+(:func:`_default_arms`), with half of the episodes to the event arm.
 
 Configuration (``[campaign.params]``)::
 
@@ -17,6 +22,8 @@ Configuration (``[campaign.params]``)::
     agent = "cmaes"
     policy = "fourier"              # its parameterisation (default: the attacker's own)
     params = { population = 12 }    # its hyper-parameters
+
+So with two arms of share 1 each gets half of the budget, in alternating generations.
 
 Each arm's candidates carry their parameterisation's name (``extra["space"]``) so the campaign's
 ``portfolio`` parameterisation builds their policies, and the arm's name as their group (each arm's
@@ -52,13 +59,13 @@ class ArmConfig(BaseModel):
 
 
 def _default_arms() -> list[ArmConfig]:
-    return [ArmConfig(agent="go_explore"), ArmConfig(agent="cmaes", policy="fourier"),
-            ArmConfig(agent="map_elites", policy="event")]
+    return [ArmConfig(agent="cmaes", policy="fourier"), ArmConfig(agent="cmaes", policy="tone"),
+            ArmConfig(agent="random", policy="event", share=2.0)]
 
 
 class PortfolioConfig(AgentConfig):
     arms: list[ArmConfig] = Field(default_factory=_default_arms, min_length=1, max_length=16)
-    """the attackers, in order (default: go_explore, cmaes on fourier and map_elites on event, equal shares)"""
+    """the attackers, in order (default: cmaes on fourier, cmaes on tone, random on event; shares 1, 1, 2)"""
 
 
 @register
