@@ -38,7 +38,7 @@ def test_the_mapping_spans_the_documented_ranges(scenario):
     assert "event" in PARAMETERISATIONS and space.dim == EVENT_DIM == 11 and space.bounded
     assert space.make(np.zeros(EVENT_DIM)).frame_s == 0.02
     # A campaign of campaign.policy = "event" searches it on the scenario's frame.
-    slow = scenario.with_updates({"fcc.frame_s": 0.02, "campaign.policy": "event"})
+    slow = scenario.with_updates({"fcc.frame_s": 0.02, "campaign.agent": "cmaes", "campaign.policy": "event"})
     campaign_space = Campaign(slow, "unused")._space()
     assert campaign_space.name == "event" and campaign_space.make(np.zeros(EVENT_DIM)).frame_s == 0.02
     with pytest.raises(ValueError, match="11 entries"):

@@ -149,7 +149,7 @@ def test_signal_policies_count_time_in_the_scenarios_frame(scenario):
 
     frame_s = 0.02
     slow = scenario.with_updates({"fcc.frame_s": frame_s, "fcc.max_delay_s": 0.005,
-                                  "campaign.policy": "fourier", "campaign.harmonics": 1})
+                                  "campaign.agent": "cmaes", "campaign.policy": "fourier", "campaign.harmonics": 1})
     space = Campaign(slow, "unused")._space()
     theta = np.zeros(space.dim)
     theta[1] = 0.5  # u = tanh(0.5 sin(2 pi f_min t)), 0.2 Hz: below Nyquist at any frame

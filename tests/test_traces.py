@@ -243,7 +243,9 @@ def test_a_format_2_trace_still_reads_and_replays(scenario):
     assert tr.metadata["format_version"] == "2" and "data_sha256" not in tr.metadata
     assert tr.frames == 60 and tr.columns == COLUMNS and [e.kind for e in tr.events] == ["monitor_trip"]
     assert tr.extra_metadata == {"episode": "1"} and tr.attacker == "scripted"
-    sc = scenario.with_updates({"aircraft.h_agl_ft": 200.0, "monitor.threshold_deg": 0.5})
+    # written when the default campaign was CMA-ES, 400 episodes: the trace holds its scenario as it was
+    sc = scenario.with_updates({"aircraft.h_agl_ft": 200.0, "monitor.threshold_deg": 0.5,
+                                "campaign.agent": "cmaes", "campaign.episodes": 400})
     assert tr.scenario == sc and tr.policy_spec == Integrator().spec()
     assert np.array_equal(_bits(tr.data), _bits(rollout(Integrator(), sc, 0).data))
     result = runner.invoke(app, ["replay", str(FORMAT2_TRACE)])
