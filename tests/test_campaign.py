@@ -64,7 +64,8 @@ def test_a_campaign_on_the_default_scenario_writes_its_run_folder(tmp_path):
     assert [int(r["seed"]) for r in rows] == [episode_seed(0, i) for i in range(4)]
     best = json.loads((out / "best.json").read_text())
     assert best[0]["fitness"] == max(float(r["fitness"]) for r in rows)
-    assert "monitor trips" in result.output
+    assert "monitor trips" in result.output and "random on mlp (seed 0)" in result.output
+    assert "trips by mechanism" in result.output
     assert not list(out.glob(".*.tmp"))  # nothing half-written left behind
 
 
@@ -410,3 +411,15 @@ def test_a_worker_that_dies_while_idle_is_replaced_without_charging_a_task():
         ev.close()
     assert ev.restarts == 1 and victim not in after and len(after) == 2
     assert [o.attempts for o in out] == [1, 1, 1, 1] and all(o.error is None for o in out)
+
+
+def test_the_run_summary_counts_the_trips_by_their_mechanism():
+    from ast_toolkit.cli.campaigns import _trips_by_mechanism
+
+    rows = [{"monitor_trip_s": "1.02", "mechanism": "high-frequency input"},
+            {"monitor_trip_s": "", "mechanism": ""},
+            {"monitor_trip_s": "73.7", "mechanism": "landing bounce / mode mismatch"},
+            {"monitor_trip_s": "0.5", "mechanism": "high-frequency input"},
+            {"monitor_trip_s": "2.0"}]  # a run folder written before the cause columns
+    assert _trips_by_mechanism(rows) == "2 high-frequency input, 1 landing bounce / mode mismatch, 1 not named"
+    assert _trips_by_mechanism(rows[1:2]) == "none"

@@ -66,7 +66,7 @@ def run(
     finally:
         if evaluator is not None:
             evaluator.close()
-    _print_run(info, camp.run_dir)
+    _print_run(info, camp.run_dir, camp.rows)
 
 
 def _resume(resume: Path, where: dict, budget: int | None, address: str | None):
@@ -269,9 +269,19 @@ def _run_campaign(camp, label: str) -> dict:
             signal.signal(sig, signal.SIG_DFL if handler is None else handler)
 
 
-def _print_run(info: dict, run_dir: Path) -> None:
-    table = Table(title=f"{info['scenario']}: {info['agent']} on {info['policy']} (seed {info['seed']})",
-                  show_header=False)
+def _trips_by_mechanism(rows: list[dict[str, str]]) -> str:
+    """The monitor trips of the episodes table counted by their root-cause mechanism, most first."""
+    counts: dict[str, int] = {}
+    for row in rows:
+        if row.get("monitor_trip_s"):
+            name = row.get("mechanism") or "not named"
+            counts[name] = counts.get(name, 0) + 1
+    return ", ".join(f"{n} {name}" for name, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))) or "none"
+
+
+def _print_run(info: dict, run_dir: Path, rows: list[dict[str, str]]) -> None:
+    flies = "" if info["policy"] == info["agent"] else f" on {info['policy']}"  # a portfolio: each arm its own
+    table = Table(title=f"{info['scenario']}: {info['agent']}{flies} (seed {info['seed']})", show_header=False)
     table.add_column("what")
     table.add_column("value")
     table.add_row("run folder", str(run_dir))
@@ -280,6 +290,7 @@ def _print_run(info: dict, run_dir: Path) -> None:
     table.add_row("best fitness", "none" if info["best_fitness"] is None else f"{info['best_fitness']:.3f}")
     table.add_row("best max d", f"{info['best_max_d_deg']:.3f} deg")
     table.add_row("monitor trips", str(info["trips"]))
+    table.add_row("trips by mechanism", _trips_by_mechanism(rows))
     table.add_row("episodes with a failure", str(info["failures"]))
     ft = info["first_trip"]
     table.add_row("first trip", "none" if ft is None else
