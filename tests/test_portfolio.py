@@ -143,3 +143,22 @@ def test_the_default_scenario_flies_the_portfolio_and_its_example_arms_are_the_d
         _tell_all(agent)
         order.append(agent.spaces[agent.current])
     assert order == ["fourier", "tone", "event", "event", "tone", "event"]
+
+
+def test_a_bad_arm_in_the_scenario_file_is_one_line_naming_the_file_and_key(tmp_path):
+    from typer.testing import CliRunner
+
+    from ast_toolkit.cli import app
+    from ast_toolkit.scenario import default_scenario_toml
+
+    text = default_scenario_toml().replace(
+        '# arms = [\n#     { agent = "cmaes", policy = "fourier", share = 1.0 },\n',
+        'arms = [\n    { agent = "cmaes", policy = "fourier", share = 1.0 },\n    { agent = "random", share = -1 },\n]\n#', 1)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    result = CliRunner().invoke(app, ["run", str(bad), "--budget", "2", "--out", str(tmp_path / "run")])
+    assert result.exit_code == 2
+    lines = result.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {bad}: attacker 'portfolio': campaign.params.arms[1].share: ")
+    assert "(got -1)" in lines[0] and "'policy': 'event', 'share': 2.0" in lines[0]  # the default arms
+    assert not (tmp_path / "run").exists()

@@ -93,6 +93,7 @@ def _start(scenario: Path | None, updates: dict, params: list[str], out: Path | 
     """A new campaign of ``scenario`` with the flags' updates, checked before it flies: (its
     evaluator, the campaign). The backend starts before the run folder is written: a cluster out of
     reach leaves nothing behind; the evaluator is closed when the campaign cannot start."""
+    from ast_toolkit.agents.base import AgentError
     from ast_toolkit.campaign import Campaign
     from ast_toolkit.evaluate import make_evaluator
 
@@ -115,6 +116,8 @@ def _start(scenario: Path | None, updates: dict, params: list[str], out: Path | 
         evaluator.close()
         if isinstance(err, OSError):
             raise UsageError(f"--out {run_dir}: cannot write the run folder ({err.strerror or err})") from None
+        if isinstance(err, AgentError):  # its hyper-parameters: the file's campaign.params and --param
+            raise UsageError(f"{scenario or DEFAULT_SCENARIO_PATH}{' with --param' if params else ''}: {err}") from None
         raise
     return evaluator, camp
 
