@@ -274,7 +274,7 @@ class Campaign:
         info = {
             "status": status,
             "agent": c.agent,
-            "policy": self.agent.space.name,
+            "policy": self.agent.policy_label,
             "policy_dim": self.agent.space.dim,
             "seed": c.seed,
             "objective": c.objective,

@@ -162,3 +162,19 @@ def test_a_bad_arm_in_the_scenario_file_is_one_line_naming_the_file_and_key(tmp_
     assert len(lines) == 1 and lines[0].startswith(f"error: {bad}: attacker 'portfolio': campaign.params.arms[1].share: ")
     assert "(got -1)" in lines[0] and "'policy': 'event', 'share': 2.0" in lines[0]  # the default arms
     assert not (tmp_path / "run").exists()
+
+
+def test_run_json_names_the_arms_as_the_campaigns_policy(tmp_path):
+    from ast_toolkit.campaign import Campaign
+    from ast_toolkit.evaluate import SerialEvaluator
+
+    data = {**SHORT.to_dict(), "campaign": {"agent": "portfolio", "episodes": 2, "seed": 0, "backend": "serial",
+                                           "params": {"arms": [{"agent": "random", "params": {"population": 1}},
+                                                               {"agent": "cmaes", "policy": "tone", "share": 3}]}}}
+    sc = scenario_from_dict(data)
+    Campaign.start(sc, tmp_path / "run", SerialEvaluator(sc)).run()
+    info = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert info["agent"] == "portfolio" and info["policy"] == "arms random/mlp, cmaes/tone; shares 1, 3"
+    default = make_agent("portfolio", {}, SPACE, 0)
+    assert default.policy_label == "arms cmaes/fourier, cmaes/tone, random/event; shares 1, 1, 2"
+    assert make_agent("cmaes", {}, parameterisation("tone"), 0).policy_label == "tone"

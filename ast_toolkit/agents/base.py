@@ -197,6 +197,12 @@ class Agent:
         """True when the attacker has nothing left to ask (e.g. a grid fully evaluated)."""
         return False
 
+    @property
+    def policy_label(self) -> str:
+        """What its candidates are, as run.json's ``policy`` and the reports name it: the
+        parameterisation's name (a portfolio: its arms)."""
+        return self.space.name
+
     def state_dict(self) -> dict[str, Any]:
         """JSON data that :meth:`load_state_dict` restores exactly."""
         if self._asked is not None:

@@ -114,6 +114,12 @@ class Portfolio(Agent):
         return all(a.done for a in self.arms)
 
     @property
+    def policy_label(self) -> str:
+        """``arms cmaes/fourier, cmaes/tone, random/event; shares 1, 1, 2`` for the default arms."""
+        arms = ", ".join(f"{arm.name}/{space}" for arm, space in zip(self.arms, self.spaces, strict=True))
+        return f"arms {arms}; shares " + ", ".join(f"{a.share:g}" for a in self.config.arms)
+
+    @property
     def wants_obs_stats(self) -> bool:
         return self.arms[self.current].wants_obs_stats
 

@@ -283,8 +283,8 @@ def _trips_by_mechanism(rows: list[dict[str, str]]) -> str:
 
 
 def _print_run(info: dict, run_dir: Path, rows: list[dict[str, str]]) -> None:
-    flies = "" if info["policy"] == info["agent"] else f" on {info['policy']}"  # a portfolio: each arm its own
-    table = Table(title=f"{info['scenario']}: {info['agent']}{flies} (seed {info['seed']})", show_header=False)
+    table = Table(title=f"{info['scenario']}: {info['agent']} on {info['policy']} (seed {info['seed']})",
+                  show_header=False)
     table.add_column("what")
     table.add_column("value")
     table.add_row("run folder", str(run_dir))
