@@ -2,16 +2,17 @@
 
 No one search finds every mechanism. Measured on the default scenario (``ast-toolkit bench
 mechanisms``, 3 seeds; reports/issue17/measurements.md): CMA-ES on ``fourier`` climbs d to the
-integrator-drift trip within tens of episodes, but reaches the high-frequency trip only after 168 to
-478 episodes and the mode mismatch in none of the 3 seeds in 1,000; CMA-ES on ``tone`` (amplitude,
-frequency, delay: 3 numbers) reaches the high-frequency corner (the top frequency, full amplitude,
-the largest delay) within 32 to 59 episodes; and no climb on d leads to the mode mismatch, whose
-near misses hold d well below the threshold: random event-timed candidates (``event``) trip it about
-once in 40 to 130 episodes, where CMA-ES on ``event`` tripped none of 120 and MAP-Elites on ``event``
-one in 60 to 200. The portfolio runs several attackers side by side, each on its own
+integrator-drift trip within 2 to 41 episodes, but reaches the high-frequency trip only after 169 to
+479 and the mode mismatch in none of the 3 seeds in 1,008; CMA-ES on ``tone`` (amplitude,
+frequency, delay: 3 numbers) climbs to the high-frequency corner (the top frequency, full
+amplitude, the largest delay) in 32 to 129 of its episodes; and no climb on d leads to the mode
+mismatch, whose near misses hold d far below the threshold: CMA-ES on ``event`` tripped none of 120
+episodes, while random event-timed candidates trip it about once in 70 (13 trips in 920 episodes
+over five campaigns, from 4 in 150 to none in 260). The portfolio runs several attackers side by side, each on its own
 parameterisation and with its own state, and gives each generation to the arm that has used the
 least of its share of the episodes so far (ties: the first arm). The default arms are those three
-(:func:`_default_arms`), with half of the episodes to the event arm.
+(:func:`_default_arms`), with half of the episodes to the event arm: all three mechanisms within
+148, 272 and 525 episodes in the 3 seeds.
 
 Configuration (``[campaign.params]``)::
 
