@@ -235,6 +235,7 @@ class Campaign:
         gen = int(ckpt["generation"])
         self.history_lines = int(ckpt.get("history_lines", 0))
         state = ckpt["agent"]
+        self.agent.check_state(state)  # a checkpoint of another setting of the attacker: say which, before reading
         history = rf.read_history(self.run_dir, self.history_lines)
         missing = [k for k in self.agent.append_only if k not in state["agent"]]
         if missing:  # kept in history.jsonl (a checkpoint of an older version holds them itself)

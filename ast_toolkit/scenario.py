@@ -370,7 +370,8 @@ class CampaignConfig(_Section):
         '36 weights), "fourier" (open-loop signal of time, 2 (1 + 2 harmonics) coefficients), "tone" '
         '(amplitude, frequency, delay) or "event" (two phases that start at events: a height, flare entry, '
         "the main-gear contact, a lane's mode change; and the delay: 11 numbers in [-1, 1]). Leave out for "
-        "the attacker's own default.", example="mlp")
+        "the attacker's own default; the portfolio (the default attacker) takes none: each of its arms names "
+        "its own.", example="mlp")
     hidden: int = _field(16, "Hidden units of the mlp policy, and of each of the two layers of the SAC actor.",
                          ge=1, le=256)
     harmonics: int = _field(4, "Frequencies of the fourier policy (log-spaced, 0.2 to 45 Hz).", ge=1, le=32)

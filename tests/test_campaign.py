@@ -3,10 +3,12 @@
 import csv
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -65,7 +67,9 @@ def test_a_campaign_on_the_default_scenario_writes_its_run_folder(tmp_path):
     best = json.loads((out / "best.json").read_text())
     assert best[0]["fitness"] == max(float(r["fitness"]) for r in rows)
     assert "monitor trips" in result.output and "random on mlp (seed 0)" in result.output
-    assert "trips by mechanism" in result.output
+    trips = Counter(r["mechanism"] for r in rows if r["monitor_trip_s"] and r["valid"] == "1")
+    expected = ", ".join(f"{n} {m}" for m, n in sorted(trips.items(), key=lambda kv: (-kv[1], kv[0]))) or "none"
+    assert re.search(r"trips by mechanism\s+│ " + re.escape(expected), result.output), result.output
     assert not list(out.glob(".*.tmp"))  # nothing half-written left behind
 
 
@@ -420,6 +424,9 @@ def test_the_run_summary_counts_the_trips_by_their_mechanism():
             {"monitor_trip_s": "", "mechanism": ""},
             {"monitor_trip_s": "73.7", "mechanism": "landing bounce / mode mismatch"},
             {"monitor_trip_s": "0.5", "mechanism": "high-frequency input"},
-            {"monitor_trip_s": "2.0"}]  # a run folder written before the cause columns
+            {"monitor_trip_s": "2.0"},  # a run folder written before the cause columns
+            {"monitor_trip_s": "0.3", "mechanism": "", "valid": "0"}]  # invalid: never a failure
+    for row in rows[:5]:
+        row.setdefault("valid", "1")
     assert _trips_by_mechanism(rows) == "2 high-frequency input, 1 landing bounce / mode mismatch, 1 not named"
     assert _trips_by_mechanism(rows[1:2]) == "none"

@@ -91,7 +91,7 @@ def test_a_state_round_trip_continues_exactly_and_the_arm_histories_stay_append_
 @pytest.mark.parametrize(("params", "message"), [
     ({"arms": [{"agent": "nope"}]}, r"campaign\.params\.arms\[0\]\.agent = 'nope': allowed: .*cmaes"),
     ({"arms": [{"agent": "portfolio"}]}, r"campaign\.params\.arms\[0\]\.agent = 'portfolio'"),
-    ({"arms": [{"agent": "cmaes", "params": {"sigmaa": 1}}]}, r"arms\[0\].*campaign\.params\.sigmaa"),
+    ({"arms": [{"agent": "cmaes", "params": {"sigmaa": 1}}]}, r"campaign\.params\.arms\[0\]\.params\.sigmaa: Extra inputs"),
     ({"arms": [{"agent": "cmaes", "policy": "nope"}]}, r"arms\[0\]\.policy = 'nope'"),
     ({"arms": [{"agent": "grid", "policy": "mlp"}]}, r"arms\[0\].*bounded"),
     ({"arms": []}, r"campaign\.params\.arms"),
@@ -154,9 +154,11 @@ def test_a_bad_arm_in_the_scenario_file_is_one_line_naming_the_file_and_key(tmp_
     text = default_scenario_toml().replace(
         '# arms = [\n#     { agent = "cmaes", policy = "fourier", share = 1.0 },\n',
         'arms = [\n    { agent = "cmaes", policy = "fourier", share = 1.0 },\n    { agent = "random", share = -1 },\n]\n#', 1)
+    assert 'agent = "random", share = -1' in text  # the example was found and replaced
     bad = tmp_path / "bad.toml"
     bad.write_text(text)
-    result = CliRunner().invoke(app, ["run", str(bad), "--budget", "2", "--out", str(tmp_path / "run")])
+    result = CliRunner().invoke(app, ["run", str(bad), "--budget", "2", "--backend", "serial",
+                                      "--out", str(tmp_path / "run")])
     assert result.exit_code == 2
     lines = result.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: {bad}: attacker 'portfolio': campaign.params.arms[1].share: ")
@@ -168,7 +170,7 @@ def test_run_json_names_the_arms_as_the_campaigns_policy(tmp_path):
     from ast_toolkit.campaign import Campaign
     from ast_toolkit.evaluate import SerialEvaluator
 
-    data = {**SHORT.to_dict(), "campaign": {"agent": "portfolio", "episodes": 2, "seed": 0, "backend": "serial",
+    data = {**SHORT.to_dict(), "campaign": {"agent": "portfolio", "episodes": 1, "seed": 0, "backend": "serial",
                                            "params": {"arms": [{"agent": "random", "params": {"population": 1}},
                                                                {"agent": "cmaes", "policy": "tone", "share": 3}]}}}
     sc = scenario_from_dict(data)
@@ -178,3 +180,59 @@ def test_run_json_names_the_arms_as_the_campaigns_policy(tmp_path):
     default = make_agent("portfolio", {}, SPACE, 0)
     assert default.policy_label == "arms cmaes/fourier, cmaes/tone, random/event; shares 1, 1, 2"
     assert make_agent("cmaes", {}, parameterisation("tone"), 0).policy_label == "tone"
+    assert len((tmp_path / "run" / "episodes.csv").read_text().splitlines()) == 2  # one generation of random's 1
+
+
+def test_an_arms_own_bad_key_is_named_by_its_path_in_the_scenario():
+    with pytest.raises(AgentError) as err:
+        make_agent("portfolio", {"arms": [{"agent": "cmaes", "params": {"sigma": -1}}]}, SPACE, 0)
+    assert "campaign.params.arms[0].params.sigma: Input should be greater than or equal to 0" in str(err.value)
+    with pytest.raises(AgentError, match=r"campaign\.params\.arms\[1\]\.policy"):
+        make_agent("portfolio", {"arms": [{"agent": "random"}, {"agent": "go_explore", "policy": "mlp"}]}, SPACE, 0)
+
+
+def test_a_checkpoint_of_other_arms_is_refused_before_anything_is_read():
+    from ast_toolkit.agents.torch_codec import OlderCheckpointError
+
+    old = make_agent("portfolio", {"arms": [{"agent": "random", "params": {"population": 2}},
+                                            {"agent": "cmaes", "policy": "event"}]}, SPACE, 0)
+    _tell_all(old)
+    state = old.state_dict()
+    new = make_agent("portfolio", {}, SPACE, 0)
+    with pytest.raises(OlderCheckpointError, match=r"arms \(random/mlp, cmaes/event\) are not those .* "
+                                                   r"\(cmaes/fourier, cmaes/tone, random/event\)"):
+        new.check_state(state)
+    # A checkpoint written before the arms were recorded: told apart by its arms' attackers.
+    legacy = {**state, "agent": {k: v for k, v in state["agent"].items() if k != "arm_names"}}
+    with pytest.raises(OlderCheckpointError, match=r"arms \(random, cmaes\)"):
+        new.check_state(legacy)
+    same = make_agent("portfolio", {"arms": [{"agent": "random", "params": {"population": 2}},
+                                             {"agent": "cmaes", "policy": "event"}]}, SPACE, 0)
+    same.check_state(state)
+    same.load_state_dict(state)
+    assert same.episodes == old.episodes
+
+
+def test_every_shipped_scenario_builds_its_attacker(tmp_path):
+    from pathlib import Path
+
+    from ast_toolkit.campaign import Campaign
+    from ast_toolkit.evaluate import SerialEvaluator
+    from ast_toolkit.scenario import load_scenario
+
+    files = sorted((Path(__file__).parent.parent / "scenarios").glob("*.toml"))
+    assert len(files) >= 5
+    for path in files:
+        sc = load_scenario(path)
+        camp = Campaign.start(sc, tmp_path / path.stem, SerialEvaluator(sc))
+        assert camp.agent.name == sc.campaign.agent, path
+
+
+def test_the_attackers_listing_shows_the_default_arms():
+    from typer.testing import CliRunner
+
+    from ast_toolkit.cli import app
+
+    result = CliRunner().invoke(app, ["agents"], env={"COLUMNS": "400"})
+    assert result.exit_code == 0 and "PydanticUndefined" not in result.output
+    assert "arms=[{'agent': 'cmaes', 'policy': 'fourier'}" in result.output

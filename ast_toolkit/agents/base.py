@@ -32,6 +32,10 @@ class AgentError(ValueError):
     """A user error in an attacker's configuration (bad hyper-parameter)."""
 
 
+class AgentParamsError(AgentError):
+    """A hyper-parameter (``campaign.params``) the attacker refuses: the scenario file's, or a --param's."""
+
+
 class CallOrderError(RuntimeError):
     """ask() / tell() called out of order."""
 
@@ -137,7 +141,7 @@ class Agent:
                 for e in err.errors()
             )
             allowed = ", ".join(f"{k} ({_default_text(v)})" for k, v in self.Config.model_fields.items())
-            raise AgentError(f"attacker {self.name!r}: {problems}. Allowed keys (defaults): {allowed}") from None
+            raise AgentParamsError(f"attacker {self.name!r}: {problems}. Allowed keys (defaults): {allowed}") from None
         if self.needs_bounded and not space.bounded:
             raise AgentError(
                 f"attacker {self.name!r} needs a bounded parameterisation (campaign.policy = \"tone\"), "
@@ -202,6 +206,13 @@ class Agent:
         """What its candidates are, as run.json's ``policy`` and the reports name it: the
         parameterisation's name (a portfolio: its arms)."""
         return self.space.name
+
+    def check_state(self, state: dict[str, Any]) -> None:
+        """Refuse a :meth:`state_dict` of another setting of this attacker before it is loaded (none here).
+
+        Raises:
+            AgentError: ``state`` was written with a setting this attacker cannot continue from.
+        """
 
     def state_dict(self) -> dict[str, Any]:
         """JSON data that :meth:`load_state_dict` restores exactly."""

@@ -42,7 +42,17 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from ast_toolkit.agents.base import AGENTS, Agent, AgentConfig, AgentError, Candidate, Result, register
+from ast_toolkit.agents.base import (
+    AGENTS,
+    Agent,
+    AgentConfig,
+    AgentError,
+    AgentParamsError,
+    Candidate,
+    Result,
+    register,
+)
+from ast_toolkit.agents.torch_codec import OlderCheckpointError
 
 
 class ArmConfig(BaseModel):
@@ -87,18 +97,20 @@ class Portfolio(Agent):
             where = f"campaign.params.arms[{i}]"
             if arm.agent == self.name or arm.agent not in AGENTS:
                 allowed = ", ".join(sorted(n for n in AGENTS if n != self.name))
-                raise AgentError(f"attacker {self.name!r}: {where}.agent = {arm.agent!r}: allowed: {allowed}")
+                raise AgentParamsError(f"attacker {self.name!r}: {where}.agent = {arm.agent!r}: allowed: {allowed}")
             cls = AGENTS[arm.agent]
             policy = arm.policy or cls.default_policy
             try:
                 sub = space.sub(policy)
             except ValueError as err:
-                raise AgentError(f"attacker {self.name!r}: {where}.policy = {policy!r}: {err}") from None
+                raise AgentParamsError(f"attacker {self.name!r}: {where}.policy = {policy!r}: {err}") from None
             arm_rng = np.random.default_rng(np.random.SeedSequence([int(rng.integers(2**31 - 1)), i]))
             try:
                 self.arms.append(cls(dict(arm.params), sub, arm_rng))
             except AgentError as err:
-                raise AgentError(f"attacker {self.name!r}, {where}: {err}") from None
+                # the arm's own keys, as this scenario spells them
+                inner = str(err).replace("campaign.params", f"{where}.params").replace("campaign.policy", f"{where}.policy")
+                raise AgentParamsError(f"attacker {self.name!r}, {where}: {inner}") from None
             self.spaces.append(sub.name)
         self.episodes = [0] * len(self.arms)
         self.current = 0
@@ -145,7 +157,8 @@ class Portfolio(Agent):
         return out
 
     def _state(self) -> dict[str, Any]:
-        state: dict[str, Any] = {"episodes": list(self.episodes), "current": self.current, "arms": []}
+        state: dict[str, Any] = {"episodes": list(self.episodes), "current": self.current, "arms": [],
+                                 "arm_names": self._arm_names()}
         for i, arm in enumerate(self.arms):
             s = arm.state_dict()
             inner = dict(s["agent"])
@@ -154,9 +167,26 @@ class Portfolio(Agent):
             state["arms"].append({**s, "agent": inner})
         return state
 
+    def _arm_names(self) -> list[str]:
+        return [f"{arm.name}/{space}" for arm, space in zip(self.arms, self.spaces, strict=True)]
+
+    def check_state(self, state: dict[str, Any]) -> None:
+        """Refuse the checkpoint of a portfolio with other arms (the default arms changed once)."""
+        state = state.get("agent", {}) if isinstance(state, dict) else {}
+        want = self._arm_names()
+        have = state.get("arm_names")  # None: a checkpoint of before they were recorded; its attackers only
+        arms = state.get("arms") if isinstance(state.get("arms"), list) else []
+        agents = [s.get("name") if isinstance(s, dict) else None for s in arms]
+        if (have is not None and have != want) or agents != [a.name for a in self.arms]:
+            started = ", ".join(have) if have is not None else ", ".join(str(a) for a in agents)
+            raise OlderCheckpointError(
+                f"the checkpoint's portfolio arms ({started}) are not those this version builds from the run's "
+                f"scenario ({', '.join(want)}): the run was started when the default arms were others (go_explore, "
+                "cmaes/fourier, map_elites/event), so this version cannot resume it; start it again, or resume "
+                "it with the version that started it")
+
     def _load(self, state: dict[str, Any]) -> None:
-        if len(state["arms"]) != len(self.arms):
-            raise AgentError(f"checkpoint has {len(state['arms'])} portfolio arms, the scenario {len(self.arms)}")
+        self.check_state({"agent": state})
         self.episodes = [int(n) for n in state["episodes"]]
         self.current = int(state["current"])
         for i, (arm, s) in enumerate(zip(self.arms, state["arms"], strict=True)):

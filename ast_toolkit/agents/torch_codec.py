@@ -23,11 +23,12 @@ _DTYPES = ("<f4", "<f8", "<i8", "|u1")
 
 
 class OlderCheckpointError(AgentError):
-    """A checkpoint whose torch state an older version wrote, in a format this one does not read."""
+    """A checkpoint an older version wrote that this one cannot continue (by default: its torch state in
+    the old format)."""
 
-    def __init__(self) -> None:
-        super().__init__("written by an older version of ast-toolkit (its torch state in the old format), which "
-                         "this version cannot resume")
+    def __init__(self, message: str | None = None) -> None:
+        super().__init__(message or "written by an older version of ast-toolkit (its torch state in the old "
+                         "format), which this version cannot resume")
 
 
 def array_state(arr: np.ndarray) -> dict[str, Any]:

@@ -93,7 +93,7 @@ def _start(scenario: Path | None, updates: dict, params: list[str], out: Path | 
     """A new campaign of ``scenario`` with the flags' updates, checked before it flies: (its
     evaluator, the campaign). The backend starts before the run folder is written: a cluster out of
     reach leaves nothing behind; the evaluator is closed when the campaign cannot start."""
-    from ast_toolkit.agents.base import AgentError
+    from ast_toolkit.agents.base import AgentParamsError
     from ast_toolkit.campaign import Campaign
     from ast_toolkit.evaluate import make_evaluator
 
@@ -116,7 +116,7 @@ def _start(scenario: Path | None, updates: dict, params: list[str], out: Path | 
         evaluator.close()
         if isinstance(err, OSError):
             raise UsageError(f"--out {run_dir}: cannot write the run folder ({err.strerror or err})") from None
-        if isinstance(err, AgentError):  # its hyper-parameters: the file's campaign.params and --param
+        if isinstance(err, AgentParamsError):  # its hyper-parameters: the file's campaign.params and --param
             raise UsageError(f"{scenario or DEFAULT_SCENARIO_PATH}{' with --param' if params else ''}: {err}") from None
         raise
     return evaluator, camp
@@ -276,7 +276,7 @@ def _trips_by_mechanism(rows: list[dict[str, str]]) -> str:
     """The monitor trips of the episodes table counted by their root-cause mechanism, most first."""
     counts: dict[str, int] = {}
     for row in rows:
-        if row.get("monitor_trip_s"):
+        if row.get("monitor_trip_s") and row.get("valid") == "1":  # invalid episodes are never failures
             name = row.get("mechanism") or "not named"
             counts[name] = counts.get(name, 0) + 1
     return ", ".join(f"{n} {name}" for name, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))) or "none"
