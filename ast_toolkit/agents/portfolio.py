@@ -5,7 +5,7 @@ mechanisms``, 3 seeds; reports/issue17/measurements.md): CMA-ES on ``fourier`` c
 integrator-drift trip within 2 to 41 episodes, but reaches the high-frequency trip only after 169 to
 479 and the mode mismatch in none of the 3 seeds in 1,008; CMA-ES on ``tone`` (amplitude,
 frequency, delay: 3 numbers) climbs to the high-frequency corner (the top frequency, full
-amplitude, the largest delay) in 32 to 129 of its episodes; and no climb on d leads to the mode
+amplitude, the largest delay) in 33 to 129 of its episodes; and no climb on d leads to the mode
 mismatch, whose near misses hold d far below the threshold: CMA-ES on ``event`` tripped none of 120
 episodes, while random event-timed candidates trip it about once in 70 (13 trips in 920 episodes
 over five campaigns, from 4 in 150 to none in 260). The portfolio runs several attackers side by side, each on its own

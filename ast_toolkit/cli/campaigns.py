@@ -30,7 +30,7 @@ def run(
     budget: Annotated[int | None, typer.Option(min=0, help="budget in episodes (overrides campaign.episodes)")] = None,
     seed: Annotated[int | None, typer.Option(min=0, help="campaign seed (overrides campaign.seed)")] = None,
     workers: Annotated[int | None, typer.Option(min=0, help="worker processes (Ray actors), 0 = one per core")] = None,
-    policy: Annotated[str | None, typer.Option(help="candidate parameterisation: mlp, linear, fourier, tone, event")] = None,
+    policy: Annotated[str | None, typer.Option(help="candidate parameterisation: mlp, linear, fourier, tone, event (not for the portfolio, the default attacker: each arm names its own)")] = None,
     out: Annotated[Path | None, typer.Option(help="run folder (default runs/<scenario>-<agent>-seed<N>)")] = None,
     param: Annotated[list[str] | None, typer.Option(help="attacker hyper-parameter KEY=VALUE, repeatable")] = None,
     resume: Annotated[Path | None, typer.Option(help="continue the interrupted run in this folder")] = None,
