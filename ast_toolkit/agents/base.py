@@ -96,19 +96,19 @@ class AgentConfig(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-
 def _key_path(loc: tuple) -> str:
     """A pydantic error location as the scenario's key path: ``.arms[2].share``."""
     return "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc)
 
 
-def _default_text(field: Any) -> str:
+def default_text(field: Any) -> str:
     """A hyper-parameter's default as an error message shows it (a default factory's value; a list
     of tables without the keys they leave at their defaults)."""
     value = field.get_default(call_default_factory=True)
     if isinstance(value, list) and value and all(isinstance(v, BaseModel) for v in value):
         value = [v.model_dump(exclude_defaults=True) for v in value]
     return repr(value)
+
 
 class Agent:
     """Base class of the attackers.
@@ -140,7 +140,7 @@ class Agent:
                 + (f" (got {e['input']!r})" if "input" in e and e["type"] != "extra_forbidden" else "")
                 for e in err.errors()
             )
-            allowed = ", ".join(f"{k} ({_default_text(v)})" for k, v in self.Config.model_fields.items())
+            allowed = ", ".join(f"{k} ({default_text(v)})" for k, v in self.Config.model_fields.items())
             raise AgentParamsError(f"attacker {self.name!r}: {problems}. Allowed keys (defaults): {allowed}") from None
         if self.needs_bounded and not space.bounded:
             raise AgentError(
