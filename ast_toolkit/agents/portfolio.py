@@ -129,8 +129,7 @@ class Portfolio(Agent):
     @property
     def policy_label(self) -> str:
         """``arms cmaes/fourier, cmaes/tone, random/event; shares 1, 1, 2`` for the default arms."""
-        arms = ", ".join(f"{arm.name}/{space}" for arm, space in zip(self.arms, self.spaces, strict=True))
-        return f"arms {arms}; shares " + ", ".join(f"{a.share:g}" for a in self.config.arms)
+        return f"arms {', '.join(self._arm_names())}; shares " + ", ".join(f"{a.share:g}" for a in self.config.arms)
 
     @property
     def wants_obs_stats(self) -> bool:
