@@ -47,7 +47,8 @@ Method (:func:`attribute`):
 
 The mechanism is the top cause's: ``sample:u``/``sample:q`` -> ``high-frequency input`` (sampling
 skew on the proportional path); ``state:integrator`` -> ``integrator drift``; ``modes``/``sample:wow``
--> ``landing bounce / mode mismatch``; ``param:X`` -> ``dissimilar lanes: MON X``; a top share
+-> ``landing bounce / mode mismatch``; ``param:X`` -> ``dissimilar lanes: X`` (no lane
+blamed: either lane's value may be the defect, and the cause text gives both); a top share
 below :data:`MIN_SHARE` -> ``other``.
 
 Cost: the replay is 2 x (trip frame) lane steps and each parameter factor one more MON replay up
@@ -72,7 +73,7 @@ BOUNCE = "landing bounce / mode mismatch"
 HIGH_FREQUENCY = "high-frequency input"
 INTEGRATOR = "integrator drift"
 OTHER = "other"
-#: The prefix of a parameter factor's mechanism: ``dissimilar lanes: MON <name>``.
+#: The prefix of a parameter factor's mechanism: ``dissimilar lanes: <name>``.
 DISSIMILAR = "dissimilar lanes"
 
 #: A top cause removing less than this share of d names no mechanism (``other``).
@@ -152,7 +153,7 @@ def mechanism_of(key: str, share: float = 1.0) -> str:
     if share < MIN_SHARE:
         return OTHER
     if key.startswith("param:"):
-        return f"{DISSIMILAR}: MON {key.split(':', 1)[1]}"
+        return f"{DISSIMILAR}: {key.split(':', 1)[1]}"
     return {"sample:u": HIGH_FREQUENCY, "sample:q": HIGH_FREQUENCY, "state:integrator": INTEGRATOR,
             "modes": BOUNCE, "sample:wow": BOUNCE}.get(key, OTHER)
 

@@ -96,6 +96,26 @@ def invalid_frame(outcome: Outcome) -> int | None:
     return None if frame is None else int(frame)
 
 
+def _rows_before(path: Path, required: tuple[str, ...], generation: int) -> list[dict[str, str]]:
+    """The rows of a run table before ``generation``, their integer columns checked (RunFolderError
+    naming the file, line and column otherwise)."""
+    rows, _ = rf.read_table(path, required)
+    integers = [c for c in ("episode", "generation", "seed", "valid", "episodes") if c in required]
+    rf.check_cells(path, rows, integers)
+    return [r for r in rows if int(r["generation"]) < generation]
+
+
+def _failed_unflown(run_dir: Path) -> bool:
+    """Whether ``run_dir`` holds a run that failed (run.json's status) before it flew an episode."""
+    try:
+        info = json.loads((run_dir / rf.RUN_FILE).read_text())
+        ckpt = rf.read_checkpoint(run_dir)
+    except (OSError, ValueError):
+        return False
+    return (isinstance(info, dict) and info.get("status") == "failed" and ckpt is not None
+            and ckpt.get("next_index") == 0)
+
+
 def episode_seed(campaign_seed: int, index: int) -> int:
     """The episode seed of candidate ``index`` of a campaign seeded ``campaign_seed``."""
     return int(np.random.SeedSequence([campaign_seed, index]).generate_state(1)[0])
@@ -128,8 +148,6 @@ class Campaign:
         self.scenario = scenario
         self.run_dir = Path(run_dir)
         c = scenario.campaign
-        if c.episodes == 0 and c.sim_seconds == 0.0:
-            raise CampaignError("campaign.episodes and campaign.sim_seconds are both 0: give the campaign a budget")
         self.agent: Agent = make_agent(c.agent, c.params, self._space(), c.seed)
         self.objective = OBJECTIVES[c.objective]
         self.requirements = Requirements(scenario.requirement_specs())
@@ -168,10 +186,12 @@ class Campaign:
     def start(cls, scenario: Scenario, run_dir: str | Path, evaluator: Evaluator | None = None) -> Campaign:
         """A new campaign in ``run_dir`` (which must not hold a run already)."""
         run_dir = Path(run_dir)
-        if rf.holds_run(run_dir):
-            raise CampaignError(f"{run_dir}: holds a run already; continue it with --resume {run_dir}, "
-                                "or choose another --out")
         camp = cls(scenario, run_dir, evaluator)
+        if rf.holds_run(run_dir):
+            if not _failed_unflown(run_dir):
+                raise CampaignError(f"{run_dir}: holds a run already; continue it with --resume {run_dir}, "
+                                    "or choose another --out")
+            rf.remove_run(run_dir)  # it failed before its first generation: nothing in it to keep
         run_dir.mkdir(parents=True, exist_ok=True)
         rf.write_scenario(run_dir, scenario.to_toml())
         rf.write_settings(run_dir, camp.settings)
@@ -192,6 +212,7 @@ class Campaign:
         """
         run_dir = Path(run_dir)
         try:
+            rf.check_no_links(run_dir)
             return cls._resume(run_dir, updates, evaluator)
         except RunFolderError as err:
             raise CampaignError(str(err)) from None
@@ -264,11 +285,14 @@ class Campaign:
             if not (self.run_dir / name).is_file():
                 raise CampaignError(f"{self.run_dir / name}: missing, but the checkpoint covers {gen} generations; "
                                     "the folder is damaged and cannot resume")
-        self.rows = [r for r in rf.read_csv(self.run_dir / rf.EPISODES_FILE) if int(r["generation"]) < gen]
-        self.generations = [r for r in rf.read_csv(self.run_dir / rf.GENERATIONS_FILE) if int(r["generation"]) < gen]
+        self.rows = _rows_before(self.run_dir / rf.EPISODES_FILE, rf.EPISODE_REQUIRED, gen)
+        self.generations = _rows_before(self.run_dir / rf.GENERATIONS_FILE, rf.GENERATION_REQUIRED, gen)
         if len(self.rows) != self.next_index:
-            raise ValueError(f"episodes.csv has {len(self.rows)} rows before generation {gen}, "
-                             f"the checkpoint expects {self.next_index}")
+            raise RunFolderError(f"{self.run_dir / rf.EPISODES_FILE}: {len(self.rows)} rows before generation {gen}, "
+                                 f"the checkpoint covers {self.next_index} episodes; the folder is damaged and "
+                                 "cannot resume")
+        rf.check_candidates(self.run_dir, self.next_index)
+        rf.check_traces(self.run_dir, self.rows)
 
     def _write_run_json(self, status: str) -> None:
         c = self.scenario.campaign
@@ -344,6 +368,13 @@ class Campaign:
                 self.step(evaluator, on_episode, on_warning)
                 if on_generation is not None:
                     on_generation(self.progress())
+        except (CampaignStopped, KeyboardInterrupt):
+            raise
+        except Exception as err:
+            # Our bug or the attacker's: loud, and the folder says so (one failed before its first
+            # generation can be taken over by a new run; a later one resumes from its checkpoint).
+            rf.mark_failed(self.run_dir, f"{type(err).__name__}: {err}"[:500])
+            raise
         finally:
             if self._evaluator is None:
                 evaluator.close()

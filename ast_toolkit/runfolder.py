@@ -8,8 +8,9 @@ are appended and fsynced once per generation (a torn last line is what an interr
     scenario.toml      the resolved scenario, command-line overrides included
     settings.json      the settings resume must not change (the scenario less the resumable keys),
                        with their SHA-256; ``--resume`` refuses a scenario.toml that differs from them
-    run.json           what ran (attacker, parameterisation, seed, versions) and its status
-                       (RUN_JSON_KEYS), with the run folder's SCHEMA_VERSION
+    run.json           what ran (attacker, parameterisation, seed, versions) and its status: running,
+                       finished, stopped (mostly invalid episodes) or failed (an error; its
+                       stop_reason says which), with the keys RUN_JSON_KEYS and the SCHEMA_VERSION
     episodes.csv       one row per episode (EPISODE_COLUMNS, then three columns per requirement of the
                        scenario: req_<name>_rho, req_<name>_s, req_<name>_by; none without requirements)
     generations.csv    one row per generation (GENERATION_COLUMNS)
@@ -36,12 +37,14 @@ import io
 import json
 import math
 import os
+import re
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 from ast_toolkit.fileio import atomic_write_text
 from ast_toolkit.mechanism_facts import ATTRIBUTION_COLUMNS, FACT_COLUMNS
+from ast_toolkit.scenario import SLUG_PATTERN, SLUG_TEXT
 
 #: The run folder's layout version, written into run.json; readers refuse a newer one.
 SCHEMA_VERSION = 1
@@ -126,6 +129,35 @@ def remove_results(run_dir: Path) -> None:
         (run_dir / name).unlink(missing_ok=True)
 
 
+def remove_run(run_dir: Path) -> None:
+    """Delete every file a campaign writes (a run that failed before its first generation, taken over
+    by a new one); files of other names stay."""
+    remove_leftovers(run_dir)
+    for name in (SCENARIO_FILE, SETTINGS_FILE, RUN_FILE, CHECKPOINT_FILE, CANDIDATES_FILE, TIMING_FILE):
+        (run_dir / name).unlink(missing_ok=True)
+    remove_results(run_dir)
+    traces = run_dir / TRACES_DIR
+    if traces.is_dir() and not traces.is_symlink() and not any(traces.iterdir()):
+        traces.rmdir()
+
+
+def check_no_links(run_dir: Path) -> None:
+    """Refuse a run folder with a symbolic link among its entries or its traces: everything a reader
+    opens and a resumed campaign writes stays inside the folder. The folder itself may be a link.
+
+    Raises:
+        RunFolderError: naming the first link found.
+    """
+    run_dir = Path(run_dir)
+    for folder in (run_dir, run_dir / TRACES_DIR):
+        if not folder.is_dir():
+            continue
+        for entry in sorted(folder.iterdir()):
+            if entry.is_symlink():
+                raise RunFolderError(f"{entry}: a symbolic link (to {os.readlink(entry)}); the files of a run folder "
+                                     "must be its own, so that nothing is read or written outside it")
+
+
 # -- the version --------------------------------------------------------------------------------
 
 
@@ -192,6 +224,31 @@ def read_table(path: Path, required: tuple[str, ...]) -> tuple[list[dict[str, st
     return rows, names
 
 
+def check_cells(path: Path, rows: list[dict[str, str]], integers: Iterable[str] = (),
+                numbers: Iterable[str] = ()) -> None:
+    """Refuse a table whose ``integers`` columns do not all hold integers, or whose ``numbers``
+    columns hold anything but finite numbers or empty cells (a row cut short has empty ones too).
+
+    Raises:
+        RunFolderError: naming the file, the line, the column and the value.
+    """
+    integers, numbers = tuple(integers), tuple(numbers)
+    for line, row in enumerate(rows, start=2):  # line 1 is the header
+        for key in integers:
+            value = row.get(key)
+            if value is None or not value.lstrip("-").isdigit():
+                raise RunFolderError(f"{path}: line {line}: {key} is {value!r}, expected an integer")
+        for key in numbers:
+            value = row.get(key)
+            if value:
+                try:
+                    ok = math.isfinite(float(value))
+                except ValueError:
+                    ok = False
+                if not ok:
+                    raise RunFolderError(f"{path}: line {line}: {key} is {value!r}, expected a finite number")
+
+
 def read_episodes(run_dir: Path) -> tuple[list[dict[str, str]], list[str]]:
     """episodes.csv's rows and column names (:func:`read_table`)."""
     return read_table(Path(run_dir) / EPISODES_FILE, EPISODE_REQUIRED)
@@ -221,6 +278,14 @@ def write_run_json(run_dir: Path, info: dict[str, Any]) -> None:
     atomic_write_text(run_dir / RUN_FILE, json.dumps({"schema_version": SCHEMA_VERSION, **info}, indent=2) + "\n")
 
 
+def mark_failed(run_dir: Path, reason: str) -> None:
+    """Set run.json's status to ``failed`` with ``reason`` as its stop_reason, keeping its counts
+    (those of the last completed generation, as the tables' and the checkpoint's)."""
+    info = json.loads((run_dir / RUN_FILE).read_text())
+    info.update(status="failed", stop_reason=reason)
+    atomic_write_text(run_dir / RUN_FILE, json.dumps(info, indent=2) + "\n")
+
+
 def check_run_json(info: Any, where: Path) -> None:
     """Refuse a run.json of a newer version, without a key the readers need, or with a value of the wrong type."""
 
@@ -245,6 +310,12 @@ def check_run_json(info: Any, where: Path) -> None:
     if isinstance(info, dict):
         check_schema_version(info, where)
     check(info, RUN_JSON_SPEC, "")
+    # Names that become parts of paths (the report's folder reports/<scenario>-<agent>): slugs only.
+    for key in ("agent", "scenario"):
+        name = info.get(key)
+        if name is not None and not (isinstance(name, str) and len(name) <= 50 and re.fullmatch(SLUG_PATTERN, name)):
+            raise RunFolderError(f"{where}: {key} is {json.dumps(name)[:60]}, expected {SLUG_TEXT}, 1 to 50 "
+                                 "characters")
     ft = info.get("first_trip")
     if ft is not None and not isinstance(ft, dict):
         raise RunFolderError(f"{where}: first_trip is {json.dumps(ft)[:60]}, expected an object or null")
@@ -310,12 +381,15 @@ def write_timing(run_dir: Path, wall_s: float, trace_s: float) -> None:
 
 
 def read_timing(run_dir: Path) -> tuple[float, float] | None:
-    """timing.json's (wall_s, trace_s), None when there is none."""
+    """timing.json's (wall_s, trace_s), None when there is none or it cannot be read: it holds
+    wall-clock figures only, so a damaged one never stops a resume (the count starts again)."""
     path = run_dir / TIMING_FILE
-    if not path.is_file():
+    try:
+        t = json.loads(path.read_text())
+        wall_s, trace_s = float(t["wall_s"]), float(t["trace_s"])
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError):
         return None
-    t = json.loads(path.read_text())
-    return float(t["wall_s"]), float(t["trace_s"])
+    return (wall_s, trace_s) if math.isfinite(wall_s) and math.isfinite(trace_s) else None
 
 
 def write_checkpoint(run_dir: Path, ckpt: dict[str, Any]) -> None:
@@ -413,6 +487,45 @@ def read_candidates(run_dir: str | Path) -> dict[int, dict[str, Any]]:
         except (json.JSONDecodeError, KeyError, TypeError, ValueError):
             continue  # a torn last line of an interrupted write
     return out
+
+
+def check_candidates(run_dir: str | Path, episodes: int) -> None:
+    """Refuse a candidates.jsonl that lacks the policy of one of the first ``episodes`` episodes
+    (missing, garbled or cut short): a resumed run must keep every episode re-flyable.
+
+    Raises:
+        RunFolderError: naming the file and the first episode without its policy.
+    """
+    path = Path(run_dir) / CANDIDATES_FILE
+    if episodes == 0:
+        return
+    if not path.is_file():
+        raise RunFolderError(f"{path}: missing, but the checkpoint covers {episodes} episodes; without their "
+                             "policies they cannot be re-flown, so the folder cannot resume (start the run again "
+                             "in another --out)")
+    found = read_candidates(run_dir)
+    missing = [i for i in range(episodes) if i not in found]
+    if missing:
+        raise RunFolderError(f"{path}: holds the policies of {episodes - len(missing)} of the {episodes} episodes "
+                             f"the checkpoint covers (first missing: episode {missing[0]}); the folder is damaged "
+                             "and cannot resume")
+
+
+def check_traces(run_dir: str | Path, rows: list[dict[str, str]]) -> None:
+    """Refuse rows whose ``trace`` is not a file inside the run folder.
+
+    Raises:
+        RunFolderError: naming the first missing trace and how many are missing.
+    """
+    run_dir = Path(run_dir)
+    named = [r["trace"] for r in rows if r.get("trace")]
+    outside = [t for t in named if Path(t).is_absolute() or ".." in Path(t).parts]
+    if outside:
+        raise RunFolderError(f"{run_dir / EPISODES_FILE}: trace {outside[0]!r} is not a path inside the run folder")
+    missing = [t for t in named if not (run_dir / t).is_file()]
+    if missing:
+        more = f" (and {len(missing) - 1} more of the {len(named)} traces episodes.csv names)" if len(missing) > 1 else ""
+        raise RunFolderError(f"{run_dir / missing[0]}: missing{more}; the folder is damaged and cannot resume")
 
 
 def truncate_candidates(run_dir: str | Path, generation: int) -> None:

@@ -63,7 +63,7 @@ DEFAULT_DESCRIPTION = (
 
 #: A scenario name is used in folder names (``runs/<name>-<agent>-seed<N>``): a slug, never a path.
 SLUG_PATTERN = r"^[A-Za-z0-9_-][A-Za-z0-9._-]*$"
-_SLUG_TEXT = "a name of letters, digits, '-', '_' and '.', not starting with '.' (no '/')"
+SLUG_TEXT = "a name of letters, digits, '-', '_' and '.', not starting with '.' (no '/')"
 
 #: How deep ``[campaign.params]`` values may nest (tables in arrays in tables ...).
 MAX_PARAMS_DEPTH = 16
@@ -123,6 +123,12 @@ def _check_params(value: Any, path: tuple[str, ...] = ()) -> None:
             raise PydanticCustomError("params_value", "nested more than {depth} levels deep",
                                       {"depth": MAX_PARAMS_DEPTH, "path": where[:MAX_PARAMS_DEPTH]})
         if isinstance(node, dict):
+            for k in node:  # keys are strings too: they reach messages, run.json and the console
+                try:
+                    _control_free(str(k))
+                except PydanticCustomError as err:
+                    raise PydanticCustomError("params_value", "a key " + err.message(),
+                                              {"path": (*where, str(k))}) from None
             stack.extend((v, (*where, str(k))) for k, v in node.items())
         elif isinstance(node, list):
             stack.extend((v, (*where, str(i))) for i, v in enumerate(node))
@@ -444,6 +450,13 @@ class CampaignConfig(_Section):
         _check_params(value)
         return value
 
+    @model_validator(mode="after")
+    def _has_a_budget(self) -> CampaignConfig:
+        if self.episodes == 0 and self.sim_seconds == 0.0:
+            raise _cross_key("{0} and {1} are both 0: give the campaign a budget",
+                             ("episodes", self.episodes), ("sim_seconds", self.sim_seconds))
+        return self
+
 
 def _requirement_error(key: str, message: str) -> PydanticCustomError:
     """An error about a requirement, at ``key`` (dotted, relative to the scenario)."""
@@ -646,7 +659,7 @@ def _what_allowed(field: FieldInfo) -> str:
     if base is str:
         lengths = {type(m).__name__: m for m in field.metadata}
         if any(getattr(m, "pattern", None) == SLUG_PATTERN for m in field.metadata):
-            return f"must be {_SLUG_TEXT}, 1 to {_max_len(field)} characters"
+            return f"must be {SLUG_TEXT}, 1 to {_max_len(field)} characters"
         shape = (field.json_schema_extra or {}).get("shape") if isinstance(field.json_schema_extra, dict) else None
         if shape is not None and "MaxLen" in lengths:  # a pattern with a length: say both
             return f"must be {shape}, at most {lengths['MaxLen'].max_length} characters"
@@ -784,7 +797,7 @@ def _allowed_doc(field: FieldInfo) -> str:
         return f"Allowed: {'integer, ' if base is int else ''}{rng}." if rng else ""
     if base is str:
         if any(getattr(m, "pattern", None) == SLUG_PATTERN for m in field.metadata):
-            return f"Allowed: {_SLUG_TEXT}, 1 to {_max_len(field)} characters."
+            return f"Allowed: {SLUG_TEXT}, 1 to {_max_len(field)} characters."
         if any(getattr(m, "pattern", None) for m in field.metadata):
             return ""
         return f"Allowed: at most {_max_len(field)} characters."

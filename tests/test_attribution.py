@@ -86,7 +86,7 @@ def test_a_planted_lane_difference_ranks_first(scenario, mon, policy):
     t = _trip(ep)
     a = attribute(ep.__getitem__, t, sc)
     (name, value), = mon.items()
-    assert a.cause == f"param:{name}" and a.mechanism == f"dissimilar lanes: MON {name}", a
+    assert a.cause == f"param:{name}" and a.mechanism == f"dissimilar lanes: {name}", a
     assert a.causes[0].share > 0.95
     assert a.text.startswith(f"MON {name} {value:g} vs COM {getattr(sc.fcc.lane, name):g}: ")
     share = _by_key(a)

@@ -85,17 +85,61 @@ def test_the_settings_hash_leaves_out_the_keys_resume_may_change():
     ("generations", "generations.csv: missing, but the checkpoint covers 1 generations"),
     ("agent", "the checkpoint is of attacker 'nope'"),
     ("settings", "settings.json: missing"),
+    ("no_candidates", "candidates.jsonl: missing, but the checkpoint covers 6 episodes"),
+    ("garbled_candidates", "candidates.jsonl: holds the policies of 5 of the 6 episodes the checkpoint covers "
+                           "(first missing: episode 2)"),
+    ("no_traces", "traces/episode-"),
+    ("linked_traces", "traces: a symbolic link"),
+    ("linked_table", "episodes.csv: a symbolic link (to /etc/passwd)"),
+    ("letter_in_a_number", "episodes.csv: line 3: generation is 'x', expected an integer"),
+    ("rows_missing", "episodes.csv: 4 rows before generation 1, the checkpoint covers 6 episodes"),
 ])
-def test_resume_of_a_damaged_folder_is_one_line_and_exit_2(run_copy, damage, needle):
+def test_resume_of_a_damaged_folder_is_one_line_and_exit_2(run_copy, damage, needle, tmp_path):
+    episodes = run_copy / "episodes.csv"
     if damage == "agent":
         ckpt = json.loads((run_copy / "checkpoint.json").read_text())
         ckpt["agent"]["name"] = "nope"
         (run_copy / "checkpoint.json").write_text(json.dumps(ckpt))
+    elif damage == "no_candidates":
+        (run_copy / "candidates.jsonl").unlink()
+    elif damage == "garbled_candidates":
+        lines = (run_copy / "candidates.jsonl").read_text().splitlines(keepends=True)
+        lines[2] = lines[2][:40] + "\n"
+        (run_copy / "candidates.jsonl").write_text("".join(lines))
+    elif damage == "no_traces":
+        shutil.rmtree(run_copy / "traces")
+    elif damage == "linked_traces":
+        (tmp_path / "elsewhere").mkdir()
+        shutil.move(run_copy / "traces", tmp_path / "elsewhere" / "traces")
+        (run_copy / "traces").symlink_to(tmp_path / "elsewhere" / "traces")
+    elif damage == "linked_table":
+        episodes.unlink()
+        episodes.symlink_to("/etc/passwd")
+    elif damage == "letter_in_a_number":
+        lines = episodes.read_text().splitlines(keepends=True)
+        lines[2] = lines[2].replace(",0,", ",x,", 1)  # the generation column of the second episode
+        episodes.write_text("".join(lines))
+    elif damage == "rows_missing":
+        episodes.write_text("".join(episodes.read_text().splitlines(keepends=True)[:5]))
     else:
         name = {"checkpoint": "checkpoint.json", "episodes": "episodes.csv", "generations": "generations.csv",
                 "settings": "settings.json"}[damage]
         (run_copy / name).unlink()
+    before = {p.name: p.read_bytes() for p in run_copy.iterdir() if p.is_file() and not p.is_symlink()}
     _one_line_error(_resume(run_copy), needle)
+    assert "corrupt checkpoint" not in needle
+    after = {p.name: p.read_bytes() for p in run_copy.iterdir() if p.is_file() and not p.is_symlink()}
+    assert after == before  # refused before anything was written
+    if damage == "linked_traces":
+        assert len(list((tmp_path / "elsewhere" / "traces").iterdir())) == len(list((run_copy / "traces").iterdir()))
+
+
+def test_a_garbled_timing_file_does_not_stop_a_resume(run_copy):
+    (run_copy / "timing.json").write_text("{ garbled")
+    result = _resume(run_copy)
+    assert result.exit_code == 0, result.output
+    assert json.loads((run_copy / "run.json").read_text())["episodes"] == 12
+    assert json.loads((run_copy / "timing.json").read_text())["wall_s"] > 0.0
 
 
 def test_a_run_stopped_in_its_first_generation_restarts_cleanly(tmp_path, one_generation):
@@ -302,3 +346,45 @@ def test_attackers_with_an_append_only_history_resume_exactly(tmp_path, agent, p
     for name in (*TABLES, HISTORY_FILE):
         assert (part / name).read_text() == (tmp_path / "full" / name).read_text(), name
     assert len((part / HISTORY_FILE).read_text().splitlines()) == 2
+
+
+# -- a campaign that fails before its first generation ----------------------------------------------
+
+
+def test_a_campaign_that_fails_before_its_first_generation_leaves_a_folder_a_rerun_takes_over(tmp_path, monkeypatch):
+    from ast_toolkit.agents.cmaes import CMAES
+
+    short = tmp_path / "short.toml"
+    short.write_text('name = "short"\n[aircraft]\nh_agl_ft = 200.0\n[campaign]\nagent = "cmaes"\nepisodes = 6\n'
+                     'backend = "serial"\n[campaign.params]\npopulation = 6\n')
+    out = tmp_path / "run"
+
+    def refuses(self):
+        raise AssertionError("the optimiser refused its settings")
+
+    with monkeypatch.context() as m:
+        m.setattr(CMAES, "_ask", refuses)
+        failed = runner.invoke(app, ["run", str(short), "--out", str(out)])
+    assert failed.exit_code == 1 and isinstance(failed.exception, AssertionError)  # our bug: loud
+    info = json.loads((out / "run.json").read_text())
+    assert (info["status"], info["episodes"]) == ("failed", 0)
+    assert info["stop_reason"] == "AssertionError: the optimiser refused its settings"
+    (out / "notes.txt").write_text("the user's own file stays")
+
+    again = runner.invoke(app, ["run", str(short), "--out", str(out)])
+    assert again.exit_code == 0, again.output
+    fresh = tmp_path / "fresh"
+    assert runner.invoke(app, ["run", str(short), "--out", str(fresh)]).exit_code == 0
+    for name in (*TABLES, "candidates.jsonl"):
+        assert (out / name).read_text() == (fresh / name).read_text(), name
+    assert json.loads((out / "run.json").read_text())["status"] == "finished"
+    assert (out / "notes.txt").read_text() == "the user's own file stays"
+
+    # A run that failed after its first generation is not taken over: it resumes.
+    with monkeypatch.context() as m:
+        m.setattr(CMAES, "_ask", refuses)
+        assert runner.invoke(app, ["run", "--resume", str(out), "--budget", "12"]).exit_code == 1
+    assert json.loads((out / "run.json").read_text())["status"] == "failed"
+    _one_line_error(runner.invoke(app, ["run", str(short), "--out", str(out)]), "holds a run already")
+    assert runner.invoke(app, ["run", "--resume", str(out), "--budget", "12"]).exit_code == 0
+    assert json.loads((out / "run.json").read_text())["episodes"] == 12

@@ -4,13 +4,14 @@ import subprocess
 import sys
 import tomllib
 import zipfile
+from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
 from ast_toolkit import __version__
 from ast_toolkit.cli import app
-from ast_toolkit.scenario import DEFAULT_SCENARIO_PATH, default_scenario_toml
+from ast_toolkit.scenario import DEFAULT_SCENARIO_PATH, default_scenario_toml, scenario_from_dict
 
 from .conftest import DEFAULT_SCENARIO, ROOT
 
@@ -96,7 +97,43 @@ def test_a_scenario_name_cannot_write_outside_runs(tmp_path, monkeypatch, name):
 def _bad_inputs(tmp_path):
     a_file = tmp_path / "a_file"
     a_file.write_text("x")
-    return [
+    inputs = tmp_path / "inputs"  # files the inputs below name; nothing else may appear
+    inputs.mkdir()
+    short = inputs / "short.toml"
+    short.write_text('name = "short"\n[aircraft]\nh_agl_ft = 200.0\n[campaign]\nagent = "cmaes"\n'
+                     'policy = "fourier"\nbackend = "serial"\n')
+    no_budget = inputs / "no_budget.toml"
+    no_budget.write_text('name = "short"\n[campaign]\nepisodes = 0\nsim_seconds = 0\n')
+    trace = ROOT / "tests" / "data" / "trace_format2.mcap"
+    taken = inputs / "taken"  # a folder with a file in it, no run
+    taken.mkdir()
+    (taken / "notes.txt").write_text("mine")
+    control = []
+    for ch in "\x00\x01\t\n\r\x1b\x7f":
+        path = inputs / f"key-{ord(ch):02x}.toml"
+        path.write_text(f'name = "short"\n[campaign.params]\n"a{ch.encode("unicode_escape").decode()}b" = 1\n'
+                        .replace("\\x", "\\u00"))
+        shown = repr(f"a{ch}b")[1:-1]
+        control.append((["scenario", "check", str(path)],
+                        f"error: {path}: key 'campaign.params.{shown}': a key must not hold control characters "
+                        f"(found U+{ord(ch):04X})"))
+        control.append((["run", str(short), "--param", f"a{ch}b=1"],
+                        f"error: --param {shown}: a key must not hold control characters (found U+{ord(ch):04X})"))
+    return [*control,
+        (["run", str(short), "--budget", "8", "--param", "sigma=1e308"],
+         f"error: {short} with --param: attacker 'cmaes': campaign.params.sigma: Input should be less than or "
+         "equal to 10"),
+        (["run", str(short), "--out", ""], "error: --out .: a folder that holds files but no run; a new run writes "
+                                           "only into a new or empty folder"),
+        (["run", str(short), "--out", str(taken)], f"error: --out {taken}: a folder that holds files but no run"),
+        (["scenario", "check", str(no_budget)],
+         f"error: {no_budget}: keys 'campaign.episodes' (0) and 'campaign.sim_seconds' (0.0): campaign.episodes "
+         "and campaign.sim_seconds are both 0: give the campaign a budget"),
+        (["run", str(no_budget)], f"error: {no_budget}: keys 'campaign.episodes' (0) and 'campaign.sim_seconds'"),
+        (["view", str(trace), "--save", str(a_file / "x.rrd")],
+         f"error: --save {a_file / 'x.rrd'}: cannot write the recording (File exists: {a_file})"),
+        (["view", str(trace), "--save", "/proc/x.rrd"],
+         "error: --save /proc/x.rrd: cannot write the recording (No such file or directory"),
         (["simulate", "--seed", "-1"], "error: Invalid value for '--seed': Input should be greater than or equal to 0"),
         (["simulate", "--seed", "x"], "error: Invalid value for '--seed'"),
         (["simulate", "--bogus"], "error: No such option: --bogus"),
@@ -142,7 +179,9 @@ def test_bad_inputs_are_one_line_errors_with_exit_code_2(tmp_path, monkeypatch):
         assert lines and lines[0].startswith(first_line), (args, lines)
         assert "Traceback" not in result.output and "pydantic.dev" not in result.output, args
         assert result.stdout == "", args
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]  # nothing flown, no run folder
+    # Nothing flown, no run folder, nothing written among the inputs.
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*") if "key-" not in p.name) == [
+        "a_file", "inputs", "inputs/no_budget.toml", "inputs/short.toml", "inputs/taken", "inputs/taken/notes.txt"]
 
 
 def test_the_installed_command_prints_one_line_errors(tmp_path):
@@ -196,3 +235,44 @@ def test_attack_parameters_are_checked_when_built_from_a_spec_too(kind, params, 
     with pytest.raises(PolicySpecError) as err:
         policy_from_spec({"kind": kind, "params": params})
     assert str(err.value).endswith(message)
+
+
+def test_trace_of_an_episode_without_a_frame_is_one_line_and_writes_nothing(tmp_path):
+    from ast_toolkit.policies import ConstantPolicy
+    from ast_toolkit.runfolder import EPISODE_COLUMNS, append_candidates, csv_text, write_scenario
+
+    # 134 kt +- 5 kt: seed 8 draws a start below the trim envelope (tests/test_aircraft.py).
+    sc = scenario_from_dict({"name": "short", "aircraft": {"vc_kts": 134.0},
+                             "dispersion": {"vc_sd_kts": 5.0}, "episode": {"max_time_s": 2.0}})
+    run = tmp_path / "run"
+    run.mkdir()
+    write_scenario(run, sc.to_toml())
+    row = dict.fromkeys(EPISODE_COLUMNS, "") | {"episode": "0", "generation": "0", "seed": "8", "valid": "0",
+                                                "invalid_reason": "untrimmable", "invalid_frame": "0"}
+    (run / "episodes.csv").write_text(csv_text(EPISODE_COLUMNS, [row]))
+    append_candidates(run, 0, [(0, 8, ConstantPolicy(0.0, 0.0).spec())])
+    result = runner.invoke(app, ["trace", str(run), "0"])
+    assert result.exit_code == 2, result.output
+    assert result.stderr.strip() == (f"error: {run}: episode 0 (seed 8) has no frame to trace: it is invalid "
+                                     "from its start (untrimmable); nothing written")
+    assert not (run / "traces").exists()
+
+
+def test_an_unexpected_error_in_the_installed_command_is_one_traceback_of_it(tmp_path):
+    # Our bug, not the user's: it stays loud (its traceback, exit 1), and the command's own error
+    # handling must not crash on top of it with a second traceback.
+    (tmp_path / "sitecustomize.py").write_text(
+        "import ast_toolkit.scenario as s\n"
+        "def load_scenario(*args, **kwargs):\n"
+        "    raise RuntimeError('planted bug')\n"
+        "s.load_scenario = load_scenario\n")
+    command = Path(sys.executable).with_name("ast-toolkit")
+    assert command.is_file(), "the set-up installs the ast-toolkit command beside the interpreter"
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    out = subprocess.run([str(command), "scenario", "check", str(DEFAULT_SCENARIO)], capture_output=True, text=True,
+                         cwd=tmp_path, env=env)
+    assert out.returncode == 1, out.stderr
+    assert out.stderr.count("Traceback (most recent call last)") == 1, out.stderr
+    assert out.stderr.rstrip().splitlines()[-1] == "RuntimeError: planted bug"
+    assert "AttributeError" not in out.stderr and "During handling" not in out.stderr
+

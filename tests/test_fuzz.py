@@ -48,15 +48,18 @@ SCALARS = st.one_of(
     st.datetimes(),
     st.dates(),
 )
+#: Keys of tables: any text, and text that holds a control character (C0, DEL) somewhere.
+CONTROL = st.sampled_from([chr(c) for c in (*range(0x20), 0x7F)])
+KEYS = st.text(min_size=1, max_size=6) | st.tuples(st.text(max_size=3), CONTROL, st.text(max_size=3)).map("".join)
 VALUES = st.recursive(
     SCALARS,
-    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(min_size=1, max_size=6), inner, max_size=3),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(KEYS, inner, max_size=3),
     max_leaves=6,
 )
 OPS = st.one_of(
     st.tuples(st.just("set"), st.sampled_from(PATHS), VALUES),
     st.tuples(st.just("delete"), st.sampled_from(PATHS), st.none()),
-    st.tuples(st.just("add"), st.sampled_from(TABLES), st.tuples(st.text(min_size=1, max_size=8), VALUES)),
+    st.tuples(st.just("add"), st.sampled_from(TABLES), st.tuples(KEYS, VALUES)),
 )
 
 
@@ -87,6 +90,7 @@ def _check(path: Path) -> Scenario | None:
         assert lines, "an empty error message"
         for line in lines:
             assert line.startswith(f"{path}: "), line
+            assert not _has_control(line), line  # shown escaped, never raw
         assert "errors.pydantic.dev" not in str(err)
         assert "Traceback" not in str(err)
         return None
@@ -150,3 +154,31 @@ def test_any_value_of_campaign_params_loads_or_raises_a_scenario_error(scratch, 
     sc = _check(scratch)
     if sc is not None:
         assert all(math.isfinite(x) for x in _numbers(sc.campaign.params))
+        assert not any(_has_control(k) for k in _keys(sc.campaign.params))
+
+
+@FUZZ
+@given(key=KEYS, value=SCALARS)
+def test_a_campaign_params_key_with_a_control_character_is_refused(scratch, key, value):
+    data = _mutate([])
+    data["campaign"]["params"] = {"arms": [{"agent": "random", "params": {key: value}}]}
+    scratch.write_bytes(tomli_w.dumps(data).encode())
+    sc = _check(scratch)
+    if _has_control(key):
+        assert sc is None
+    elif sc is not None:
+        assert not any(_has_control(k) for k in _keys(sc.campaign.params))
+
+
+def _has_control(text: str) -> bool:
+    return any(ord(ch) < 0x20 or ord(ch) == 0x7F for ch in text)
+
+
+def _keys(node: Any):
+    if isinstance(node, dict):
+        for key, value in node.items():
+            yield key
+            yield from _keys(value)
+    elif isinstance(node, list):
+        for value in node:
+            yield from _keys(value)

@@ -213,7 +213,7 @@ def test_bench_mutants_end_to_end_and_resumes(tmp_path):
     assert trips and mutant["tripped"] == "1" and int(mutant["episodes_to_first_trip"]) == trips[0]
     assert len(flown) == 4 * -(-trips[0] // 4)  # stopped after the generation of its first trip
     # The attribution names the planted difference: MON's rate limiter, not the input it limited.
-    assert mutant["mechanism"] == "dissimilar lanes: MON rate_limit_dps"
+    assert mutant["mechanism"] == "dissimilar lanes: rate_limit_dps"
     assert flown[trips[0] - 1]["cause"] == mutant["cause"] == mutant["planted"] == "param:rate_limit_dps"
     assert mutant["cause_matches_planted"] == "yes"
     score = _rows(out / "mutants_score.csv")[0]

@@ -342,8 +342,8 @@ def _hostile(run_dirs, tmp_path, edit_info=None, edit_scenario=None):
 def test_values_read_from_files_are_escaped_in_the_page(run_dirs, tmp_path):
     evil = "<script>alert(1)</script>"
 
-    def info(i):
-        i.update(agent=evil + r" $\frac{$", policy=evil, run_dir=evil, versions={"ast_toolkit": evil, "jsbsim": evil})
+    def info(i):  # the agent is a slug (a test below): the free-text fields carry the attack
+        i.update(policy=evil + r" $\frac{$", run_dir=evil, versions={"ast_toolkit": evil, "jsbsim": evil})
 
     def scen(text):
         return re.sub(r'^name = ".*"$', f'name = "{evil}"', re.sub(r'^description = ".*"$',
@@ -361,6 +361,24 @@ def test_values_read_from_files_are_escaped_in_the_page(run_dirs, tmp_path):
     page = build_report([run], tmp_path / "rep").read_text()
     assert "<script" not in page.lower()
     assert page.count("&lt;script&gt;alert(1)&lt;/script&gt;") >= 5
+    # Markdown viewers render HTML too, except inside code (spans and fenced blocks show it as text).
+    summary = (tmp_path / "rep" / "summary.md").read_text()
+    prose = re.sub(r"`[^`\n]*`", "", re.sub(r"^```.*?^```", "", summary, flags=re.M | re.S))
+    assert "<script" not in prose.lower()
+    assert prose.count("&lt;script&gt;alert(1)&lt;/script&gt;") >= 4
+
+
+def test_a_name_read_from_run_json_never_becomes_a_path_outside_reports(run_dirs, tmp_path, monkeypatch):
+    run = _hostile(run_dirs, tmp_path, lambda i: i.update(agent="x/../../ESCAPED"))
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    monkeypatch.chdir(work)
+    result = runner.invoke(app, ["report", str(run)])
+    assert result.exit_code == 2, result.output
+    assert result.output.strip() == (f'error: {run / "run.json"}: agent is "x/../../ESCAPED", expected a name of '
+                                     "letters, digits, '-', '_' and '.', not starting with '.' (no '/'), 1 to 50 "
+                                     "characters")
+    assert not list(tmp_path.rglob("ESCAPED*")) and not list(work.iterdir())
 
 
 @pytest.mark.parametrize(
@@ -390,11 +408,25 @@ def test_a_report_folder_that_cannot_be_written_is_one_line_exit_2(run_dirs, tmp
     assert "cannot write the report" in result.output and "Traceback" not in result.output
 
 
-@pytest.mark.parametrize("damage", ["missing_table", "corrupt_run_json", "truncated_trace", "not_a_run"])
+@pytest.mark.parametrize("damage", ["missing_table", "corrupt_run_json", "truncated_trace", "not_a_run",
+                                    "table_cut_mid_row", "linked_table", "linked_traces"])
 def test_a_broken_run_folder_is_one_clear_message_and_exit_code_2(run_dirs, tmp_path, damage):
     run = tmp_path / "run"
     shutil.copytree(run_dirs[0], run)
-    if damage == "missing_table":
+    if damage == "table_cut_mid_row":
+        text = (run / "episodes.csv").read_text()
+        lines = text.splitlines(keepends=True)
+        (run / "episodes.csv").write_text("".join(lines[:6]) + lines[6][: len(lines[6]) // 2])
+        needle = "episodes.csv: 6 episodes, run.json counts 12: the table is cut short"
+    elif damage == "linked_table":
+        (run / "episodes.csv").unlink()
+        (run / "episodes.csv").symlink_to(run_dirs[1] / "episodes.csv")
+        needle = f"{run / 'episodes.csv'}: a symbolic link"
+    elif damage == "linked_traces":
+        shutil.rmtree(run / "traces")
+        (run / "traces").symlink_to(run_dirs[1] / "traces")
+        needle = f"{run / 'traces'}: a symbolic link"
+    elif damage == "missing_table":
         (run / "episodes.csv").unlink()
         needle = "episodes.csv: missing"
     elif damage == "corrupt_run_json":
@@ -409,7 +441,7 @@ def test_a_broken_run_folder_is_one_clear_message_and_exit_code_2(run_dirs, tmp_
         needle = "not a run folder"
     result = runner.invoke(app, ["report", str(run), "--out", str(tmp_path / "r")])
     assert result.exit_code == 2, result.output
-    assert needle in result.output
+    assert needle in result.output and len(result.output.strip().splitlines()) == 1, result.output
     assert "Traceback" not in result.output
     assert not (tmp_path / "r" / "index.html").exists()
 

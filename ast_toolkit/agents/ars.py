@@ -31,11 +31,11 @@ class ARSConfig(AgentConfig):
     """v2 normalises the policy's input by the running state statistics"""
     directions: int = Field(8, ge=1, le=10_000)
     """N, directions per generation (2N rollouts)"""
-    top: int | None = Field(None, ge=1)
+    top: int | None = Field(None, ge=1, le=10_000)
     """b, directions used in the update; None = all N"""
-    step_size: float = Field(0.02, ge=0.0)
+    step_size: float = Field(0.02, ge=0.0, le=10.0)
     """alpha"""
-    noise: float = Field(0.03, ge=0.0)
+    noise: float = Field(0.03, ge=0.0, le=10.0)
     """nu, the exploration noise"""
 
     @model_validator(mode="after")

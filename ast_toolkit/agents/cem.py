@@ -30,9 +30,9 @@ class CEMConfig(AgentConfig):
     """samples per generation, n"""
     elite_frac: float = Field(0.2, gt=0.0, le=1.0)
     """share of the samples kept as elites (m = max(1, round(elite_frac * n)))"""
-    sigma: float | None = Field(None, ge=0.0)
+    sigma: float | None = Field(None, ge=0.0, le=10.0)
     """initial standard deviation; None = the parameterisation's natural scale"""
-    extra_std: float = Field(0.02, ge=0.0)
+    extra_std: float = Field(0.02, ge=0.0, le=10.0)
     """added to every standard deviation after the update"""
 
 

@@ -24,7 +24,7 @@ class CMAMEConfig(AgentConfig):
     """CMA-ES emitters"""
     batch: int = Field(10, ge=2, le=100_000)
     """candidates per emitter per generation"""
-    sigma: float | None = Field(None, gt=0.0)
+    sigma: float | None = Field(None, gt=0.0, le=10.0)
     """initial step size of each emitter; None = the parameterisation's natural scale"""
 
 

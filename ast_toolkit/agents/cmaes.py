@@ -33,7 +33,7 @@ with warnings.catch_warnings():
 class CMAESConfig(AgentConfig):
     population: int | None = Field(None, ge=2, le=100_000)
     """samples per generation; None = pycma's default, 4 + floor(3 ln dim)"""
-    sigma: float | None = Field(None, ge=0.0)
+    sigma: float | None = Field(None, ge=0.0, le=10.0)
     """initial step size; None = the parameterisation's natural scale; 0 = no search (the mean only)"""
 
 

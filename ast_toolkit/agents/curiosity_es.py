@@ -135,7 +135,7 @@ def transitions(observations: np.ndarray, actions: np.ndarray, stride: int) -> t
 class CuriosityESConfig(ESConfig):
     phi: float = Field(0.7, ge=0.0, le=1.0)
     """weight of the extrinsic fitness in f^g (1 = the plain ES)"""
-    icm_learning_rate: float = Field(1e-4, gt=0.0)
+    icm_learning_rate: float = Field(1e-4, gt=0.0, le=1.0)
     """Adam learning rate of the ICM"""
     icm_hidden: int = Field(32, ge=1, le=1024)
     """hidden units of the ICM's networks"""

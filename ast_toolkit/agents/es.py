@@ -33,11 +33,11 @@ def zscore(x: np.ndarray) -> np.ndarray:
 class ESConfig(AgentConfig):
     population: int = Field(28, ge=2, le=100_000)
     """candidates per generation (rounded up to an even number: mirrored pairs)"""
-    sigma: float | None = Field(None, ge=0.0)
+    sigma: float | None = Field(None, ge=0.0, le=10.0)
     """perturbation scale; None = the parameterisation's natural scale (0.1 for fourier, 0.3 for
     mlp). The authors' 0.05 is for networks whose weights live at that scale; here it perturbs
     the fourier signals by half their natural scale and the ES barely leaves the nominal flight."""
-    learning_rate: float | None = Field(None, ge=0.0)
+    learning_rate: float | None = Field(None, ge=0.0, le=10.0)
     """lr; None = sigma / 5, the authors' ratio (0.01 for sigma 0.05), so the step in theta per
     generation does not depend on the scale"""
 

@@ -25,13 +25,13 @@ from ast_toolkit.agents.base import Agent, AgentConfig, Candidate, Result, regis
 
 
 class FDConfig(AgentConfig):
-    epsilon: float = Field(0.1, ge=0.0)
+    epsilon: float = Field(0.1, ge=0.0, le=10.0)
     """perturbation of each coordinate"""
-    learning_rate: float = Field(0.2, ge=0.0)
+    learning_rate: float = Field(0.2, ge=0.0, le=10.0)
     """alpha"""
     normalize: bool = True
     """step alpha along the unit gradient direction instead of alpha times the gradient"""
-    init_sigma: float = Field(0.0, ge=0.0)
+    init_sigma: float = Field(0.0, ge=0.0, le=10.0)
     """the starting point: 0 = the origin, else drawn from N(0, init_sigma^2)"""
 
 

@@ -277,10 +277,10 @@ class LeadsConfig(SACAgentConfig):
     """the actor's first-layer weights of the skill inputs start this many times torch's default scale, so
     that the skills start as different policies (LEADS's rewards compare the skills: identical skills give
     them nothing to compare)"""
-    lambda_leads: float = Field(3.0, ge=0.0)
+    lambda_leads: float = Field(3.0, ge=0.0, le=1000.0)
     """weight of the LEADS reward clip(r_mi + u_t) beside the attack reward d (deg); at 1 or less the
     attack pulls the skills together (README, LEADS)"""
-    leads_clamp: float = Field(10.0, gt=0.0)
+    leads_clamp: float = Field(10.0, gt=0.0, le=1000.0)
     """r_mi + u_t is clipped to +-leads_clamp before its weight (its log-ratios sum over skills)"""
     sr_gamma: float = Field(0.95, ge=0.0, lt=1.0)
     """discount of the successor representation, per SR step"""
@@ -294,7 +294,7 @@ class LeadsConfig(SACAgentConfig):
     """units of each of the two hidden layers of phi and of psi"""
     sr_features: int = Field(32, ge=1, le=1024)
     """size of the embeddings phi(s1, a)_z and psi(s2)"""
-    sr_lr: float = Field(1e-3, gt=0.0)
+    sr_lr: float = Field(1e-3, gt=0.0, le=1.0)
     """Adam learning rate of the SR"""
     sr_tau: float = Field(0.05, gt=0.0, le=1.0)
     """smoothing of the SR's bootstrap target (Polyak; a TD fixed point with sr_gamma near 1 needs many

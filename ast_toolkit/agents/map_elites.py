@@ -22,7 +22,7 @@ from ast_toolkit.agents.base import AgentConfig, register
 class MapElitesConfig(AgentConfig):
     population: int = Field(20, ge=1, le=100_000)
     """candidates per generation (the emitter's batch)"""
-    sigma: float | None = Field(None, ge=0.0)
+    sigma: float | None = Field(None, ge=0.0, le=10.0)
     """mutation standard deviation; None = the parameterisation's natural scale"""
 
 

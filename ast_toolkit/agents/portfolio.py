@@ -1,7 +1,7 @@
 """A portfolio of attackers that switches between them, generation by generation.
 
 No one search finds every mechanism. Measured on the default scenario (``ast-toolkit bench
-mechanisms``, 3 seeds; reports/issue17/measurements.md): CMA-ES on ``fourier`` climbs d to the
+mechanisms``, 3 seeds; reports/benchmarks/mechanisms/measurements.md): CMA-ES on ``fourier`` climbs d to the
 integrator-drift trip within 2 to 41 episodes, but reaches the high-frequency trip only after 169 to
 479 and the mode mismatch in none of the 3 seeds in 1,008; CMA-ES on ``tone`` (amplitude,
 frequency, delay: 3 numbers) climbs to the high-frequency corner (the top frequency, full

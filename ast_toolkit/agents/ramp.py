@@ -219,9 +219,9 @@ class LipschitzPotential:
 
 
 class RampConfig(SACAgentConfig):
-    lambda_exp: float = Field(1.0, ge=0.0)
+    lambda_exp: float = Field(1.0, ge=0.0, le=1000.0)
     """weight of the exploration reward r_exp"""
-    lambda_imit: float = Field(0.0, ge=0.0)
+    lambda_imit: float = Field(0.0, ge=0.0, le=1000.0)
     """weight of the imitation penalty r_imit (> 0 asks for nominal episodes in the first generation)"""
     beta: float = Field(1.0 / 32.0, gt=0.0, le=1.0)
     """weight of the present in the mixture mu of past states"""
@@ -229,11 +229,11 @@ class RampConfig(SACAgentConfig):
     """states held in the mixture"""
     recent_size: int = Field(10_000, ge=1, le=1_000_000)
     """the current policy's states kept (the last generation's, subsampled to this many)"""
-    logit_clamp: float = Field(5.0, gt=0.0)
+    logit_clamp: float = Field(5.0, gt=0.0, le=1000.0)
     """the classifiers' rewards are their logits clamped to +-logit_clamp"""
     classifier_hidden: int = Field(256, ge=1, le=2048)
     """units of each of the classifiers' (or the potential's) two hidden layers"""
-    classifier_lr: float = Field(1e-4, gt=0.0)
+    classifier_lr: float = Field(1e-4, gt=0.0, le=1.0)
     """Adam learning rate of the classifiers and the potential"""
     classifier_batch: int = Field(256, ge=1, le=65_536)
     """states of each label in a classifier minibatch"""
@@ -340,11 +340,11 @@ class RampKL(_Ramp):
 
 
 class RampWConfig(RampConfig):
-    lipschitz_slack: float = Field(0.01, ge=0.0)
+    lipschitz_slack: float = Field(0.01, ge=0.0, le=10.0)
     """epsilon of the penalty max(|f(s) - f(s')| - 1, -epsilon): how far below 1 still earns credit"""
-    multiplier: float = Field(1.0, ge=0.0)
+    multiplier: float = Field(1.0, ge=0.0, le=1000.0)
     """initial Lagrange multiplier of the Lipschitz constraint"""
-    multiplier_lr: float = Field(0.1, ge=0.0)
+    multiplier_lr: float = Field(0.1, ge=0.0, le=100.0)
     """dual-ascent step of the multiplier"""
 
 

@@ -21,7 +21,7 @@ from ast_toolkit.agents.base import Agent, AgentConfig, Candidate, Result, regis
 class RandomSearchConfig(AgentConfig):
     population: int = Field(10, ge=1, le=100_000)
     """candidates per generation"""
-    sigma: float | None = Field(None, ge=0.0)
+    sigma: float | None = Field(None, ge=0.0, le=10.0)
     """std of theta ~ N(0, sigma^2); None = the parameterisation's natural scale. A bounded
     parameterisation is sampled uniformly in [-1, 1]^dim instead (sigma = 0 gives its centre)."""
 

@@ -67,15 +67,15 @@ class SACConfig(BaseModel):
     """target smoothing coefficient (Polyak)"""
     batch_size: int = Field(256, ge=1, le=65_536)
     """minibatch size of an update"""
-    policy_lr: float = Field(3e-4, ge=0.0)
+    policy_lr: float = Field(3e-4, ge=0.0, le=1.0)
     """Adam learning rate of the actor and of the temperature"""
-    q_lr: float = Field(1e-3, ge=0.0)
+    q_lr: float = Field(1e-3, ge=0.0, le=1.0)
     """Adam learning rate of the twin Q networks"""
     policy_frequency: int = Field(2, ge=1, le=100)
     """the actor and the temperature are updated every policy_frequency updates (that many times, delayed)"""
     target_network_frequency: int = Field(1, ge=1, le=100)
     """the targets are moved towards the Q networks every target_network_frequency updates"""
-    alpha: float = Field(0.2, gt=0.0)
+    alpha: float = Field(0.2, gt=0.0, le=100.0)
     """entropy temperature (its initial value when autotune)"""
     autotune: bool = True
     """tune the temperature towards the target entropy -dim(A) (the attacker's: -2)"""
@@ -394,7 +394,7 @@ class SACAgentConfig(SACConfig, _Generations):
     """gradient updates per transition stored"""
     max_updates_per_generation: int = Field(500, ge=0, le=1_000_000)
     """cap on a generation's updates, so that a generation stays affordable on a CPU"""
-    learning_starts: int = Field(1_000, ge=0)
+    learning_starts: int = Field(1_000, ge=0, le=10_000_000)
     """transitions stored before the first update"""
 
 

@@ -8,7 +8,7 @@ do not share), and the factor that removes the most of d is the cause. Its mecha
 * ``high-frequency input``: COM's u or q samples remove it (sampling skew on the proportional path);
 * ``integrator drift``: COM's integrator at the window's start removes it;
 * ``landing bounce / mode mismatch``: COM's mode sequence, or its radio-altitude and strut samples;
-* ``dissimilar lanes: MON <name>``: COM's value of a lane parameter MON does not share;
+* ``dissimilar lanes: <name>``: a lane parameter the two lanes do not share (COM's value in MON's place);
 * ``other``: no factor removes a quarter of d.
 
 :class:`Finding` carries the name, the top factor's key (``cause``) and the one-line text of the top
@@ -48,7 +48,7 @@ from ast_toolkit.attribution import BOUNCE, HIGH_FREQUENCY, INTEGRATOR, OTHER, R
 from ast_toolkit.mechanism_facts import ATTRIBUTION_COLUMNS, TripFacts, facts_from_row, trip_facts
 from ast_toolkit.scenario import Scenario
 
-#: The named mechanisms (a parameter cause is ``dissimilar lanes: MON <name>``, :data:`ast_toolkit.attribution.DISSIMILAR`).
+#: The named mechanisms (a parameter cause is ``dissimilar lanes: <name>``, :data:`ast_toolkit.attribution.DISSIMILAR`).
 MECHANISMS = (HIGH_FREQUENCY, INTEGRATOR, BOUNCE, OTHER)
 __all__ = ["ATTRIBUTION_COLUMNS", "BOUNCE", "FAILURE_ORACLES", "HIGH_FREQUENCY", "INTEGRATOR", "MECHANISMS", "OTHER",
            "Finding", "MissingFacts", "attribution_row", "classify", "classify_row", "decide", "first_failure",

@@ -68,10 +68,12 @@ from ast_toolkit.mechanism_facts import FACT_COLUMNS  # noqa: E402
 from ast_toolkit.requirements import by_column, rho_column, time_column  # noqa: E402
 from ast_toolkit.runfolder import (  # noqa: E402
     EPISODES_FILE,
+    GENERATIONS_FILE,
     ORACLE_COLUMNS,
     RUN_FILES,
     SCENARIO_FILE,
     RunFolderError,
+    check_no_links,
     read_episodes,
     read_generations,
     read_run_json,
@@ -168,6 +170,7 @@ def load_run(path: str | Path) -> RunData:
         if not (path / name).is_file():
             raise ReportError(f"{path / name}: missing (a run folder holds {', '.join(RUN_FILES)})")
     try:
+        check_no_links(path)
         info = read_run_json(path)
     except RunFolderError as err:
         raise ReportError(str(err)) from None
@@ -190,10 +193,18 @@ def load_run(path: str | Path) -> RunData:
             _num(row, key, path / EPISODES_FILE)
         if row["trace"] and (PurePath(row["trace"]).is_absolute() or ".." in PurePath(row["trace"]).parts):
             raise ReportError(f"{path / EPISODES_FILE}: trace {row['trace']!r} is not a path inside the run folder")
+    # A table that disagrees with run.json (cut short, or from another run) is a corrupt file.
+    if len(rows) != info["episodes"]:
+        raise ReportError(f"{path / EPISODES_FILE}: {len(rows)} episodes, run.json counts {info['episodes']}: the "
+                          "table is cut short or not this run's (a campaign still running writes both once a "
+                          "generation: try again)")
     try:
         gens = read_generations(path)
     except RunFolderError as err:
         raise ReportError(str(err)) from None
+    if gens and info.get("generations") is not None and len(gens) != info["generations"]:
+        raise ReportError(f"{path / GENERATIONS_FILE}: {len(gens)} generations, run.json counts "
+                          f"{info['generations']}: the table is cut short or not this run's")
     run = RunData(path, info, scenario, rows, gens, has_facts=all(c in names for c in FACT_COLUMNS),
                   has_attribution=all(c in names for c in ATTRIBUTION_COLUMNS),
                   requirements=tuple(r.name for r in scenario.requirements if rho_column(r.name) in names))
@@ -727,8 +738,8 @@ EXPLAIN = {
 def _explain(mechanism: str) -> str:
     if mechanism.startswith("other: "):
         return f"No monitor trip; the {mechanism.split(': ', 1)[1].replace('_', ' ')} oracle fired"
-    if mechanism.startswith(f"{DISSIMILAR}: MON "):
-        name = mechanism.split(": MON ", 1)[1]
+    if mechanism.startswith(f"{DISSIMILAR}: "):
+        name = mechanism.split(": ", 1)[1].removeprefix("MON ")  # tables of older versions name MON
         return (f"The lanes differ in {name}; re-running MON from the start with COM's value removes most of d: "
                 "the dissimilarity is the cause")
     return EXPLAIN.get(mechanism, "")
@@ -767,6 +778,17 @@ def _facts_note(runs: list[RunData]) -> str:
             "policy).")
 
 
+def _md(value: Any) -> str:
+    """Text from a run folder as a Markdown table cell or line: HTML escaped (Markdown viewers render
+    HTML) and ``|`` escaped (it would end the cell)."""
+    return html.escape(str(value), quote=False).replace("|", "\\|")
+
+
+def _md_code(value: Any) -> str:
+    """Text from a run folder inside a Markdown code span: a backtick would end the span."""
+    return str(value).replace("`", "'")
+
+
 def _markdown(runs, overview, failures, clusters, pca_views, req_rows=()) -> str:
     sc = runs[0].scenario
     lines = [f"# Failure report: {sc.name}", "",
@@ -776,14 +798,15 @@ def _markdown(runs, overview, failures, clusters, pca_views, req_rows=()) -> str
              "| run | attacker | policy | seed | episodes (budget) | simulated s | toolkit | JSBSim |",
              "|---|---|---|---|---|---|---|---|"]
     for o, r in zip(overview, runs, strict=True):
-        lines.append(f"| {o['run_dir']} | {o['agent']} | {o['policy']} | {o['seed']} | {o['episodes']} "
-                     f"({_budget_text(r.info['budget'])}) | {o['sim_seconds']:,.0f} | {o['toolkit']} | {o['jsbsim']} |")
+        lines.append(f"| {_md(o['run_dir'])} | {_md(o['agent'])} | {_md(o['policy'])} | {o['seed']} | {o['episodes']} "
+                     f"({_budget_text(r.info['budget'])}) | {o['sim_seconds']:,.0f} | {_md(o['toolkit'])} "
+                     f"| {_md(o['jsbsim'])} |")
     lines += ["", "## What was found", "",
               "| run | " + " | ".join(ORACLES) + " | best d, deg | episodes to 1st trip | sim s to 1st trip "
               "| episodes to 1st failure | sim s to 1st failure |",
               "|---|" + "---|" * (len(ORACLES) + 5)]
     for o in overview:
-        lines.append(f"| {o['run_dir']} | " + " | ".join(str(o[f'n_{k}']) for k in ORACLES)
+        lines.append(f"| {_md(o['run_dir'])} | " + " | ".join(str(o[f'n_{k}']) for k in ORACLES)
                      + f" | {o['best_max_d_deg']:.2f} | {_fmt(o['episodes_to_first_trip'])} "
                      f"| {_fmt(o['sim_s_to_first_trip'], 0)} | {_fmt(o['episodes_to_first_failure'])} "
                      f"| {_fmt(o['sim_s_to_first_failure'], 0)} |")
@@ -796,7 +819,7 @@ def _markdown(runs, overview, failures, clusters, pca_views, req_rows=()) -> str
                   "| run | requirement | formula | falsified episodes | episodes to 1st falsification "
                   "| least robustness |", "|---|---|---|---|---|---|"]
         for q in req_rows:
-            lines.append(f"| {q['run']} | {q['requirement']} | `{q['formula']}` | {q['falsified_episodes']} "
+            lines.append(f"| {_md(q['run'])} | {q['requirement']} | `{_md_code(q['formula'])}` | {q['falsified_episodes']} "
                          f"| {_fmt(q['episodes_to_first_falsification'])} | {_fmt(q['min_robustness'], 4)} |")
         lines.append("")
     lines += ["## Failure mechanisms", ""]
@@ -806,11 +829,12 @@ def _markdown(runs, overview, failures, clusters, pca_views, req_rows=()) -> str
     if not clusters:
         lines.append("No failure.")
     for c in clusters:
-        lines += [f"### {c['mechanism']}: {c['count']} failure(s), {c['traced']} traced", "",
-                  f"{_explain(c['mechanism'])}.", "",
-                  f"Representative (largest d, {c['max_d_deg']:.2f} deg): episode {c['episode']} of {c['run_label']}"
-                  + (f", `{c['representative']}`" if c["representative"] else " (not traced)"), "",
-                  f"Causes: {c['causes'] or '-'}", "",
+        lines += [f"### {_md(c['mechanism'])}: {c['count']} failure(s), {c['traced']} traced", "",
+                  f"{_md(_explain(c['mechanism']))}.", "",
+                  f"Representative (largest d, {c['max_d_deg']:.2f} deg): episode {c['episode']} of "
+                  f"{_md(c['run_label'])}"
+                  + (f", `{_md_code(c['representative'])}`" if c["representative"] else " (not traced)"), "",
+                  f"Causes: {_md(c['causes'] or '-')}", "",
                   f"Evidence: {_evidence_text(c['evidence'])}", "", "```"]
         if c["trace_command"]:
             lines.append(c["trace_command"])
@@ -819,9 +843,9 @@ def _markdown(runs, overview, failures, clusters, pca_views, req_rows=()) -> str
               "| run | episode | seed | time, s | oracle | mechanism | causes | trace |",
               "|---|---|---|---|---|---|---|---|"]
     for f in failures:
-        lines.append(f"| {f['run']} | {f['episode']} | {f['seed']} | {f['time_s']:.2f} | {f['oracle']} "
-                     f"| {f['mechanism']} | {f['causes'] or '-'} | "
-                     + (f"`{f['trace']}`" if f["trace"] else f"`{f['trace_command']}`") + " |")
+        lines.append(f"| {_md(f['run'])} | {f['episode']} | {f['seed']} | {f['time_s']:.2f} | {_md(f['oracle'])} "
+                     f"| {_md(f['mechanism'])} | {_md(f['causes'] or '-')} | "
+                     + f"`{_md_code(f['trace'] or f['trace_command'])}`" + " |")
     lines += ["", "## PCA views", ""]
     for key, title in (("spectra", "action spectra"), ("states", f"{TOP_STATES} most rewarding states")):
         v = pca_views.get(key)

@@ -31,8 +31,10 @@ from ast_toolkit.cli.scenario import scenario_app
 from ast_toolkit.cli.simulate import simulate
 from ast_toolkit.cli.traces import replay, trace_cmd, view
 
-#: The command-line parser's exceptions (click's, or the copy of click that newer typer vendors).
+#: The command-line parser's exceptions (click's, or the copy of click that typer vendors). Only the
+#: names every typer of the pinned range has are used: ``UsageError`` there, ``Abort`` from typer itself.
 _click_errors = sys.modules[typer.BadParameter.__module__]
+_UsageError = _click_errors.UsageError
 _NoArgsIsHelp = getattr(_click_errors, "NoArgsIsHelpError", ())
 
 
@@ -48,12 +50,12 @@ class _Cli(typer.core.TyperGroup):
         except _NoArgsIsHelp as err:
             typer.echo(err.ctx.get_help() if err.ctx else str(err))
             code = err.exit_code
-        except _click_errors.UsageError as err:
+        except _UsageError as err:
             where = err.ctx.command_path if err.ctx else "ast-toolkit"
             err_console.print(Text.assemble(("error: ", "bold red"), f"{err.format_message()} (see `{where} --help`)"),
                               highlight=False)
             code = 2
-        except _click_errors.Abort:
+        except typer.Abort:  # Ctrl-C or end of input at a prompt
             err_console.print("aborted")
             code = 1
         else:

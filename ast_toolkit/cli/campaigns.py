@@ -108,7 +108,7 @@ def _start(scenario: Path | None, updates: dict, params: list[str], out: Path | 
     preflight(sc, scenario or DEFAULT_SCENARIO_PATH)
     c = sc.campaign
     run_dir = out or Path("runs") / f"{sc.name}-{c.agent}-seed{c.seed}"
-    _check_out(run_dir)
+    _check_out(run_dir, run_folder=True)
     evaluator = make_evaluator(sc, c.workers, c.backend, c.address)
     try:
         camp = Campaign.start(sc, run_dir, evaluator)
@@ -146,16 +146,24 @@ def _flag_errors(err: ScenarioError, source: str) -> str:
         if flag is None:
             lines.append(f"{source}: {p.text()}")
         elif flag == "--param":
-            lines.append(f"--param {p.key.removeprefix('campaign.params.')}={p.shown}: {p.what}")
+            value = f"={p.shown}" if p.shown else ""
+            lines.append(f"--param {p.key.removeprefix('campaign.params.')}{value}: {p.what}")
         else:
             lines.append(f"{flag} {p.shown}: {p.what} ({p.key})")
     return "\n".join(lines) or str(err)
 
 
-def _check_out(out: Path) -> None:
-    """A run folder that can be written: a folder or a path that can be created as one."""
+def _check_out(out: Path, run_folder: bool = False) -> None:
+    """A folder that can be written: a folder or a path that can be created as one. With
+    ``run_folder``, a new run's: a new folder, an empty one, or one holding a run (which
+    :meth:`Campaign.start` refuses, or takes over when that run failed before its first generation)."""
+    from ast_toolkit.runfolder import holds_run
+
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: exists and is not a folder; name a folder for the run")
+    if run_folder and out.is_dir() and not holds_run(out) and any(out.iterdir()):
+        raise UsageError(f"--out {str(out) or '.'}: a folder that holds files but no run; a new run writes only into "
+                         "a new or empty folder (name another --out)")
     parent = out
     while not parent.exists():
         parent = parent.parent

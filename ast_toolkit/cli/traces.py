@@ -86,14 +86,15 @@ def view(
         console.print(f"opened {len(traces)} trace(s) in the Rerun viewer: {', '.join(str(t.path) for t in traces)}",
                       highlight=False, soft_wrap=True)
         return
-    if all_traces:
-        if save.exists() and not save.is_dir():
-            fail(f"--save {save}: with --all, --save names a folder (one .rrd per trace), and this is a file")
-        outs = [save_rrd(t, save / f"{t.path.stem}.rrd") for t in traces]
-    else:
-        if save.is_dir():
-            fail(f"--save {save}: is a folder; name the .rrd file to write (or use --all)")
-        outs = [save_rrd(traces[0], save)]
+    if all_traces and save.exists() and not save.is_dir():
+        fail(f"--save {save}: with --all, --save names a folder (one .rrd per trace), and this is a file")
+    if not all_traces and save.is_dir():
+        fail(f"--save {save}: is a folder; name the .rrd file to write (or use --all)")
+    try:
+        outs = ([save_rrd(t, save / f"{t.path.stem}.rrd") for t in traces] if all_traces
+                else [save_rrd(traces[0], save)])
+    except OSError as err:  # a file where a folder should be, no such place, no permission
+        fail(f"--save {save}: cannot write the recording ({err.strerror or err}: {err.filename or save})")
     for tr, out in zip(traces, outs, strict=True):
         console.print(f"{tr.path} -> {out}", highlight=False, soft_wrap=True)
 
@@ -113,9 +114,15 @@ def trace_cmd(
     from ast_toolkit.sim.core import rollout
     from ast_toolkit.traces import write_trace
 
+    from ast_toolkit.runfolder import RunFolderError, check_no_links
+
     for name in ("scenario.toml", "episodes.csv"):
         if not (run_dir / name).is_file():
             fail(f"{run_dir}: not a run folder ({name} missing)")
+    try:
+        check_no_links(run_dir)
+    except RunFolderError as err:
+        fail(str(err))
     sc = load(run_dir / "scenario.toml")
     try:
         row, seed = _episode_row(run_dir, episode)
@@ -131,6 +138,9 @@ def trace_cmd(
         fail(f"--out {out}: exists (the campaign's own trace of this episode?); name another file with --out")
     with console.status(f"re-flying episode {episode} (seed {seed}) ..."):
         ep = rollout(policy, sc, seed)
+        if ep.frames == 0:
+            fail(f"{run_dir}: episode {episode} (seed {seed}) has no frame to trace: it is invalid from its "
+                 f"start ({ep.invalid_reason}); nothing written")
         try:
             write_trace(out, ep, sc, spec, seed=seed, attacker=_attacker_of(run_dir),
                         extra_metadata={"run": str(run_dir), "episode": episode})
