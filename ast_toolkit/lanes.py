@@ -2,7 +2,7 @@
 
 Pure Python on the contract and the scenario (no simulator, no JSBSim): the simulator
 (:mod:`ast_toolkit.sim.core`) runs it every frame, and the root-cause attribution
-(:mod:`ast_toolkit.attribution`) re-runs it offline on an episode's recorded samples, bit for bit.
+(:mod:`ast_toolkit.measures.attribution`) re-runs it offline on an episode's recorded samples, bit for bit.
 
 Each lane runs every frame on its *own samples* of the pilot's pitch-rate set-point and of the
 sensors (COM at t, MON at t + dt). The law, in nose-up degrees of elevator order::

@@ -11,8 +11,9 @@ from pathlib import Path
 import pytest
 
 from ast_toolkit.campaign import Campaign
-from ast_toolkit.evaluate import SerialEvaluator
+from ast_toolkit.evaluation.local import SerialEvaluator
 from ast_toolkit.policies import NOMINAL, ConstantPolicy
+from ast_toolkit.runfolder import EpisodeRow, read_episodes
 from ast_toolkit.scenario import Scenario, load_scenario
 from ast_toolkit.sim.core import rollout
 
@@ -62,3 +63,8 @@ def resumed_flies_the_whole(tmp_path) -> Callable[..., list[str]]:
         return lines[0]
 
     return check
+
+
+def episode_rows(run_dir: str | Path) -> list[EpisodeRow]:
+    """The rows of a run folder's episodes.csv, as every reader of the package gets them."""
+    return read_episodes(Path(run_dir))[0]

@@ -5,10 +5,10 @@ import sys
 import numpy as np
 import pytest
 
-from ast_toolkit import constants as P
 from ast_toolkit.policies import NOMINAL
 from ast_toolkit.policies.attacks import Noise
 from ast_toolkit.sim import aircraft as aircraft_module
+from ast_toolkit.sim import properties as P
 from ast_toolkit.sim.aircraft import (
     TRIM_CACHE_SIZE,
     TRIM_TOL_ACCEL_FPS2,

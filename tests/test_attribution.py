@@ -1,4 +1,4 @@
-"""Root-cause attribution by counterfactual replay (ast_toolkit/attribution.py), on the real JSBSim:
+"""Root-cause attribution by counterfactual replay (ast_toolkit/measures/attribution.py), on the real JSBSim:
 the scripted mechanisms, planted lane dissimilarities, the replay check, the episodes table."""
 
 from __future__ import annotations
@@ -9,7 +9,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ast_toolkit.analysis.mechanism import (
+from ast_toolkit.campaign import Campaign
+from ast_toolkit.evaluation.local import SerialEvaluator
+from ast_toolkit.measures.attribution import (
+    FACTORS,
+    TIE_SHARE,
+    Cause,
+    ReplayMismatch,
+    attribute,
+    mechanism_of,
+    rank,
+)
+from ast_toolkit.measures.facts import trip_facts
+from ast_toolkit.measures.mechanism import (
     BOUNCE,
     HIGH_FREQUENCY,
     INTEGRATOR,
@@ -19,12 +31,8 @@ from ast_toolkit.analysis.mechanism import (
     decide,
     row_failed,
 )
-from ast_toolkit.attribution import FACTORS, TIE_SHARE, Cause, ReplayMismatch, attribute, mechanism_of, rank
-from ast_toolkit.campaign import Campaign
-from ast_toolkit.evaluate import SerialEvaluator
-from ast_toolkit.mechanism_facts import trip_facts
 from ast_toolkit.policies.attacks import BangBang, Bounce, Constant, Integrator
-from ast_toolkit.runfolder import read_episodes
+from ast_toolkit.runfolder import EpisodeRow, read_episodes
 from ast_toolkit.scenario import Scenario
 from ast_toolkit.sim.core import rollout
 from ast_toolkit.traces import read_trace
@@ -151,7 +159,7 @@ def test_the_episodes_table_records_the_attribution_a_trace_of_the_episode_gives
         os.chdir(cwd)
     rows, names = read_episodes(tmp_path / "run")
     assert names[-3:] == ["mechanism", "cause", "causes"]
-    tripped = [r for r in rows if r["valid"] == "1" and r["monitor_trip_s"]]
+    tripped = [r for r in rows if r.fired("monitor_trip")]
     assert tripped and all(r["mechanism"] and r["cause"] and r["causes"] for r in tripped)
     assert all(not (r["mechanism"] or r["cause"] or r["causes"]) for r in rows if not r["monitor_trip_s"])
     traced = [r for r in tripped if r["trace"]]
@@ -163,7 +171,7 @@ def test_the_episodes_table_records_the_attribution_a_trace_of_the_episode_gives
         assert classify_row(r, sc) == classify(tr.__getitem__, tr.events, sc)
     # An older table without the columns falls back to the rules on the trip facts.
     for r in tripped:
-        old = {k: v for k, v in r.items() if k not in ("mechanism", "cause", "causes")}
+        old = EpisodeRow({k: v for k, v in r.items() if k not in ("mechanism", "cause", "causes")})
         f = classify_row(old, sc)
         assert row_failed(old) and f.cause is None and f.causes == ""
         assert f.mechanism in (HIGH_FREQUENCY, INTEGRATOR, BOUNCE, "other")

@@ -100,7 +100,7 @@ def test_ground_spoilers_wait_for_the_main_gears_to_stay_down(scenario, nominal)
 
 
 def test_the_objectives_on_a_trip_and_on_the_nominal_flight(scenario, nominal_max_delay):
-    from ast_toolkit.objectives import OBJECTIVES, sustained_d
+    from ast_toolkit.measures.objectives import OBJECTIVES, sustained_d
 
     tripped = rollout(BangBang(amplitude=1.0, half_period_frames=1, delay=1.0), scenario, 0)
     # "robustness" is of the scenario's requirements (tests/test_requirements.py); this one has none.

@@ -15,16 +15,17 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from ast_toolkit.behaviour import DESCRIPTORS, coverage_cell
 from ast_toolkit.campaign import Campaign, CampaignError, episode_seed
 from ast_toolkit.cli import app
 from ast_toolkit.contract import ORACLES
-from ast_toolkit.evaluate import ProcessEvaluator, SerialEvaluator, Task
-from ast_toolkit.objectives import sustained_d
+from ast_toolkit.evaluation.local import ProcessEvaluator, SerialEvaluator, Task
+from ast_toolkit.measures.behaviour import DESCRIPTORS, coverage_cell
+from ast_toolkit.measures.objectives import sustained_d
 from ast_toolkit.policies.attacks import Noise
+from ast_toolkit.runfolder import EpisodeRow
 from ast_toolkit.scenario import scenario_from_dict
 
-from .conftest import DEFAULT_SCENARIO
+from .conftest import DEFAULT_SCENARIO, episode_rows
 
 runner = CliRunner()
 
@@ -39,9 +40,7 @@ def _short(**campaign):
     return scenario_from_dict(data)
 
 
-def _rows(run_dir):
-    with open(Path(run_dir) / "episodes.csv", newline="") as f:
-        return list(csv.DictReader(f))
+_rows = episode_rows
 
 
 def test_sustained_d_is_the_monitor_robustness():
@@ -147,7 +146,7 @@ def test_two_worker_deaths_in_one_generation_change_nothing_in_the_run_folder(tm
 
 
 def test_a_task_that_kills_its_worker_every_time_is_invalid_and_the_campaign_warns(tmp_path, monkeypatch):
-    import ast_toolkit.evaluate as evaluate
+    import ast_toolkit.evaluation.local as evaluate
 
     killers = []
 
@@ -428,5 +427,6 @@ def test_the_run_summary_counts_the_trips_by_their_mechanism():
             {"monitor_trip_s": "0.3", "mechanism": "", "valid": "0"}]  # invalid: never a failure
     for row in rows[:5]:
         row.setdefault("valid", "1")
+    rows = [EpisodeRow(r) for r in rows]
     assert _trips_by_mechanism(rows) == "2 high-frequency input, 1 landing bounce / mode mismatch, 1 not named"
     assert _trips_by_mechanism(rows[1:2]) == "none"

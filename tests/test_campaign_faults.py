@@ -11,13 +11,13 @@ import pytest
 import tomli_w
 from typer.testing import CliRunner
 
-from ast_toolkit.behaviour import DESCRIPTORS
 from ast_toolkit.campaign import Campaign, CampaignStopped
+from ast_toolkit.campaign.resume import campaign_settings
 from ast_toolkit.cli import app
 from ast_toolkit.contract import ORACLES, Event
-from ast_toolkit.evaluate import ProcessEvaluator, SerialEvaluator
+from ast_toolkit.evaluation.local import ProcessEvaluator, SerialEvaluator
 from ast_toolkit.fileio import atomic_write_text
-from ast_toolkit.resume import campaign_settings
+from ast_toolkit.measures.behaviour import DESCRIPTORS
 from ast_toolkit.runfolder import HISTORY_FILE
 
 from .test_campaign import _rows, _short
@@ -215,7 +215,7 @@ def test_an_invalid_episode_is_never_a_finding(tmp_path):
 
 
 def test_a_campaign_of_mostly_invalid_episodes_stops_with_exit_3(tmp_path, monkeypatch):
-    import ast_toolkit.evaluate as evaluate
+    import ast_toolkit.evaluation.local as evaluate
 
     monkeypatch.setattr(evaluate, "make_evaluator",
                         lambda sc, *a, **k: FaultingEvaluator(sc, {i for i in range(60) if i % 6 < 4}, "divergence"))
@@ -234,7 +234,7 @@ def test_a_campaign_of_mostly_invalid_episodes_stops_with_exit_3(tmp_path, monke
 
 
 def test_compare_stops_with_exit_3_when_a_campaign_is_mostly_invalid(tmp_path, monkeypatch):
-    import ast_toolkit.compare as compare
+    import ast_toolkit.experiments.compare as compare
 
     monkeypatch.setattr(compare, "make_evaluator",
                         lambda sc, *a, **k: FaultingEvaluator(sc, set(range(60)), "divergence"))

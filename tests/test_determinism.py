@@ -15,7 +15,7 @@ import pytest
 
 import ast_toolkit.env  # noqa: F401  (registers the environment)
 from ast_toolkit.env import ENV_ID
-from ast_toolkit.evaluate import ProcessEvaluator, SerialEvaluator, Task
+from ast_toolkit.evaluation.local import ProcessEvaluator, SerialEvaluator, Task
 from ast_toolkit.policies import NOMINAL
 from ast_toolkit.policies.attacks import Noise, Sine
 from ast_toolkit.sim.core import LandingSim, rollout
@@ -80,7 +80,7 @@ def test_one_and_two_workers_fly_the_episodes_of_the_serial_backend(dispersed):
 
 
 def test_ray_actors_fly_the_episodes_of_the_serial_backend(dispersed):
-    from ast_toolkit.evaluate_ray import RayEvaluator
+    from ast_toolkit.evaluation.ray import RayEvaluator
 
     reference = SerialEvaluator(dispersed).map(_tasks())
     ev = RayEvaluator(dispersed, workers=2)

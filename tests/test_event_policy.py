@@ -7,7 +7,7 @@ import pytest
 
 from ast_toolkit.campaign import Campaign
 from ast_toolkit.contract import Mode
-from ast_toolkit.mechanism_facts import trip_facts
+from ast_toolkit.measures.facts import trip_facts
 from ast_toolkit.policies import PolicySpecError, policy_from_spec
 from ast_toolkit.policies.attacks import Bounce
 from ast_toolkit.policies.event import (

@@ -11,14 +11,14 @@ from ast_toolkit.agents.base import Result
 from ast_toolkit.agents.go_explore import CHOSEN, CUT, FLIGHT, LEVEL, SEEN
 from ast_toolkit.campaign import Campaign
 from ast_toolkit.contract import AIRCRAFT_COLUMNS, COLUMN_INDEX, OBS_DIM
-from ast_toolkit.evaluate import SerialEvaluator
+from ast_toolkit.evaluation.base import Task, run_task
+from ast_toolkit.evaluation.local import SerialEvaluator
 from ast_toolkit.policies import PolicySpecError, policy_from_spec
 from ast_toolkit.policies.branch import BranchPolicy, StickyPolicy, p_keep
 from ast_toolkit.policies.params import parameterisation
 from ast_toolkit.scenario import scenario_from_dict
 from ast_toolkit.sim.core import rollout
 from ast_toolkit.sim.replay import replay_trace
-from ast_toolkit.tasks import Task, run_task
 from ast_toolkit.traces import read_trace
 
 # A short approach (200 ft, about 20 s), with dispersion on: the episode seed changes the start.

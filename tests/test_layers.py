@@ -157,19 +157,56 @@ def test_the_contract_imports_nothing_of_the_package_and_only_the_standard_libra
     assert roots - {"numpy"} <= set(sys.stdlib_module_names), roots
 
 
+#: The packages (and top-level modules) of ast_toolkit, bottom layer first: each imports only from
+#: layers below its own. The foundation: the contract and the file codec, the requirements, the
+#: scenario, then the lane law, the policies and the run-folder format; then what is measured on an
+#: episode and the trace format; the simulator; what runs on it (the evaluators, the gymnasium
+#: shell, the attackers, which import no simulator); campaigns; the analysis of run folders;
+#: experiments over many campaigns; the command line.
+LAYERS = (
+    {"(root)", "contract", "fileio"},  # (root): ast_toolkit/__init__.py, the version and the env id
+    {"requirements"},
+    {"scenario"},
+    {"lanes", "policies", "runfolder"},
+    {"measures", "traces"},
+    {"sim"},
+    {"evaluation", "env", "agents"},
+    {"campaign"},
+    {"analysis"},
+    {"experiments"},
+    {"cli"},
+)
+
+
+def _package_of(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "(root)"
+
+
+def test_every_package_imports_only_from_the_layers_below_it():
+    graph = import_graph()
+    layer = {name: i for i, names in enumerate(LAYERS) for name in names}
+    packages = {_package_of(m) for m in graph}
+    assert packages == set(layer), "a package of ast_toolkit missing from LAYERS, or one LAYERS names that is gone"
+    upward = sorted({(_package_of(m), _package_of(t)) for m, targets in graph.items() for t in targets
+                     if _package_of(m) != _package_of(t) and layer[_package_of(t)] >= layer[_package_of(m)]})
+    assert upward == [], "imports at or above the importer's layer"
+
+
 def test_the_lane_law_and_the_attribution_sit_beside_the_contract_and_the_scenario():
     # The lane law is pure: the simulator runs it and the attribution re-runs it offline, so neither
     # it nor the attribution reaches the simulator (or JSBSim, which only sim/ imports).
     graph = import_graph()
     assert graph["ast_toolkit.lanes"] == {"ast_toolkit.contract", "ast_toolkit.scenario"}
-    assert graph["ast_toolkit.attribution"] == {"ast_toolkit.contract", "ast_toolkit.lanes", "ast_toolkit.scenario"}
+    assert graph["ast_toolkit.measures.attribution"] == {"ast_toolkit.contract", "ast_toolkit.lanes",
+                                                         "ast_toolkit.scenario"}
     assert "ast_toolkit.lanes" in graph["ast_toolkit.sim.core"]
     assert not any(m == "ast_toolkit.sim.fcc" for m in graph)
-    for name in ("lanes", "attribution"):
-        tree = ast.parse((PACKAGE_ROOT / f"{name}.py").read_text())
+    for path in (PACKAGE_ROOT / "lanes.py", PACKAGE_ROOT / "measures" / "attribution.py"):
+        tree = ast.parse(path.read_text())
         roots = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         roots |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
-        assert roots - {"numpy", "ast_toolkit"} <= set(sys.stdlib_module_names), (name, roots)
+        assert roots - {"numpy", "ast_toolkit"} <= set(sys.stdlib_module_names), (path.name, roots)
 
 
 def test_the_policies_depend_on_the_contract_and_the_file_codec_only():
@@ -220,8 +257,10 @@ def test_the_attackers_analysis_and_trace_reader_load_neither_jsbsim_nor_the_sim
         from ast_toolkit.agents import AGENTS
         attackers = sorted({cls.__module__ for cls in AGENTS.values()})
         for name in attackers + ["ast_toolkit.policies", "ast_toolkit.analysis", "ast_toolkit.analysis.report",
-                                 "ast_toolkit.analysis.mechanism", "ast_toolkit.traces", "ast_toolkit.lanes",
-                                 "ast_toolkit.attribution"]:
+                                 "ast_toolkit.measures", "ast_toolkit.measures.mechanism",
+                                 "ast_toolkit.measures.objectives", "ast_toolkit.measures.behaviour",
+                                 "ast_toolkit.traces", "ast_toolkit.lanes", "ast_toolkit.runfolder",
+                                 "ast_toolkit.measures.attribution"]:
             importlib.import_module(name)
         loaded = sorted(m for m in sys.modules
                         if m.split(".")[0] == "jsbsim" or m == "ast_toolkit.sim" or m.startswith("ast_toolkit.sim."))

@@ -24,7 +24,7 @@ from ast_toolkit.agents.leads import (
 from ast_toolkit.campaign import Campaign, episode_seed
 from ast_toolkit.cli import app
 from ast_toolkit.contract import OBS_DIM
-from ast_toolkit.evaluate import SerialEvaluator, Task
+from ast_toolkit.evaluation.local import SerialEvaluator, Task
 from ast_toolkit.policies.params import GaussianMLPPolicy, parameterisation
 from ast_toolkit.traces import read_trace
 

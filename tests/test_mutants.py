@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from ast_toolkit.benchmarks import (
+from ast_toolkit.cli import app
+from ast_toolkit.experiments.benchmarks import (
     MANIFEST_PATH,
     BenchmarkError,
     check_manifest,
@@ -19,7 +20,6 @@ from ast_toolkit.benchmarks import (
     run_mutants,
     scenario_differences,
 )
-from ast_toolkit.cli import app
 from ast_toolkit.policies.attacks import ATTACKS
 from ast_toolkit.scenario import LaneParams
 from ast_toolkit.sim.core import rollout
@@ -278,7 +278,7 @@ def test_bench_errors_exit_2_one_line(args, expected, tmp_path):
 
 
 def test_rl_attackers_get_the_same_simulated_seconds():
-    from ast_toolkit.benchmarks import BenchBudget, is_rl
+    from ast_toolkit.experiments.benchmarks import BenchBudget, is_rl
 
     assert [a for a in ("sac", "ramp_kl", "ramp_w", "leads", "cmaes", "map_elites", "random") if is_rl(a)] == [
         "sac", "ramp_kl", "ramp_w", "leads"]

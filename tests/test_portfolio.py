@@ -168,7 +168,7 @@ def test_a_bad_arm_in_the_scenario_file_is_one_line_naming_the_file_and_key(tmp_
 
 def test_run_json_names_the_arms_as_the_campaigns_policy(tmp_path):
     from ast_toolkit.campaign import Campaign
-    from ast_toolkit.evaluate import SerialEvaluator
+    from ast_toolkit.evaluation.local import SerialEvaluator
 
     data = {**SHORT.to_dict(), "campaign": {"agent": "portfolio", "episodes": 1, "seed": 0, "backend": "serial",
                                            "params": {"arms": [{"agent": "random", "params": {"population": 1}},
@@ -217,7 +217,7 @@ def test_every_shipped_scenario_builds_its_attacker(tmp_path):
     from pathlib import Path
 
     from ast_toolkit.campaign import Campaign
-    from ast_toolkit.evaluate import SerialEvaluator
+    from ast_toolkit.evaluation.local import SerialEvaluator
     from ast_toolkit.scenario import load_scenario
 
     files = sorted((Path(__file__).parent.parent / "scenarios").glob("*.toml"))

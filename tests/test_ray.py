@@ -20,7 +20,7 @@ import pytest
 
 # Ray on Linux turns 127.0.0.1 into the machine's routable address unless multi-node clusters are
 # switched off, a setting it reads once, at import: set it first, so the tests stay on loopback.
-from ast_toolkit.evaluate_ray import LOCAL_ONLY_ENV
+from ast_toolkit.evaluation.ray import LOCAL_ONLY_ENV
 
 if sys.modules.get("ray") is not None and os.environ.get(LOCAL_ONLY_ENV) != "0":
     raise RuntimeError(f"Ray was imported before tests/test_ray.py could set {LOCAL_ONLY_ENV}=0")
@@ -32,8 +32,8 @@ from typer.testing import CliRunner  # noqa: E402
 
 from ast_toolkit.campaign import Campaign  # noqa: E402
 from ast_toolkit.cli import app  # noqa: E402
-from ast_toolkit.evaluate import SerialEvaluator, Task  # noqa: E402
-from ast_toolkit.evaluate_ray import RayEvaluator  # noqa: E402
+from ast_toolkit.evaluation.local import SerialEvaluator, Task  # noqa: E402
+from ast_toolkit.evaluation.ray import RayEvaluator  # noqa: E402
 from ast_toolkit.policies.attacks import Noise  # noqa: E402
 
 from .test_campaign import _short  # noqa: E402
@@ -150,8 +150,8 @@ def test_an_actor_that_dies_is_replaced_and_no_rollout_is_lost(cluster):
 def test_without_an_address_a_local_instance_is_started_on_loopback_and_shut_down(tmp_path):
     # In a fresh process that does not set the variable: the evaluator keeps its own instance on loopback.
     script = textwrap.dedent("""
-        from ast_toolkit.evaluate import Task
-        from ast_toolkit.evaluate_ray import RayEvaluator
+        from ast_toolkit.evaluation.local import Task
+        from ast_toolkit.evaluation.ray import RayEvaluator
         from ast_toolkit.policies.attacks import Noise
         from tests.test_campaign import _short
 

@@ -15,7 +15,20 @@ import pytest
 from scipy.stats import beta, binom
 from typer.testing import CliRunner
 
-from ast_toolkit.analysis.mechanism import (
+from ast_toolkit.analysis.report import PAGE_WIDTH_PX, SERIES, UNKNOWN, build_report, load_run
+from ast_toolkit.campaign import Campaign
+from ast_toolkit.cli import app
+from ast_toolkit.evaluation.local import SerialEvaluator
+from ast_toolkit.experiments.compare import (
+    Budget,
+    Censored,
+    clopper_pearson,
+    median_ci,
+    summarise,
+    to_markdown,
+)
+from ast_toolkit.measures.facts import FACT_COLUMNS, episode_fact_row
+from ast_toolkit.measures.mechanism import (
     BOUNCE,
     HIGH_FREQUENCY,
     INTEGRATOR,
@@ -24,27 +37,21 @@ from ast_toolkit.analysis.mechanism import (
     classify_row,
     row_failed,
 )
-from ast_toolkit.analysis.report import PAGE_WIDTH_PX, SERIES, UNKNOWN, build_report, load_run
-from ast_toolkit.campaign import Campaign
-from ast_toolkit.cli import app
-from ast_toolkit.compare import Budget, Censored, clopper_pearson, median_ci, summarise, to_markdown
-from ast_toolkit.evaluate import SerialEvaluator
-from ast_toolkit.mechanism_facts import FACT_COLUMNS, episode_fact_row
 from ast_toolkit.policies import NOMINAL
 from ast_toolkit.policies.attacks import BangBang, Bounce, Integrator
-from ast_toolkit.runfolder import CANDIDATES_FILE, read_candidates, truncate_candidates
+from ast_toolkit.runfolder import CANDIDATES_FILE, EpisodeRow, read_candidates, truncate_candidates
 from ast_toolkit.runfolder import fmt as _fmt
 from ast_toolkit.scenario import ScenarioError, scenario_from_dict
 from ast_toolkit.sim.core import rollout
 from ast_toolkit.sim.replay import replay_trace
 from ast_toolkit.traces import read_trace, write_trace
 
+from .conftest import episode_rows
+
 runner = CliRunner()
 
 
-def _rows(run_dir):
-    with open(Path(run_dir) / "episodes.csv", newline="") as f:
-        return list(csv.DictReader(f))
+_rows = episode_rows
 
 
 @pytest.mark.parametrize(
@@ -67,7 +74,7 @@ def test_the_rules_name_the_three_scripted_mechanisms_from_traces_and_from_table
     row.update({k: _fmt(v) for k, v in attribution_row(ep.__getitem__, trip.time_s, scenario).items()})
     row.update({"episode": "0", "valid": "1", "duration_s": _fmt(ep.duration_s),
                 **{f"{o}_s": _fmt(ep.oracles[o].time_s if ep.oracles[o] else None) for o in ep.oracles}})
-    from_row = classify_row(row, scenario)
+    from_row = classify_row(EpisodeRow(row), scenario)
     assert from_trace == finding and from_row == finding  # same name, cause and evidence, bit for bit
     assert finding.cause and finding.causes
 
@@ -533,8 +540,8 @@ def test_the_mechanism_rules_and_facts_import_neither_the_simulator_nor_the_camp
     import subprocess
     import sys
 
-    code = ("import sys, ast_toolkit.analysis.mechanism, ast_toolkit.mechanism_facts, ast_toolkit.runfolder; "
+    code = ("import sys, ast_toolkit.measures.mechanism, ast_toolkit.measures.facts, ast_toolkit.runfolder; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] == 'jsbsim' or m.startswith("
-            "('ast_toolkit.sim', 'ast_toolkit.agents', 'ast_toolkit.campaign', 'ast_toolkit.evaluate'))))")
+            "('ast_toolkit.sim', 'ast_toolkit.agents', 'ast_toolkit.campaign', 'ast_toolkit.evaluation.local'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"

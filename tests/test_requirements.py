@@ -12,10 +12,10 @@ from typer.testing import CliRunner
 
 from ast_toolkit.campaign import Campaign
 from ast_toolkit.cli import app
-from ast_toolkit.compare import first_falsification
 from ast_toolkit.contract import AIRCRAFT_COLUMNS, REQUIREMENT_EVENT
-from ast_toolkit.evaluate import SerialEvaluator
-from ast_toolkit.objectives import OBJECTIVES
+from ast_toolkit.evaluation.local import SerialEvaluator
+from ast_toolkit.experiments.compare import first_falsification
+from ast_toolkit.measures.objectives import OBJECTIVES
 from ast_toolkit.policies import NOMINAL
 from ast_toolkit.policies.attacks import ATTACKS
 from ast_toolkit.requirements import RequirementError, Requirements, parse, signal_trace

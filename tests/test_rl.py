@@ -10,7 +10,7 @@ from ast_toolkit.agents.base import AgentError, Result, make_agent
 from ast_toolkit.agents.ramp import LipschitzPotential, LogitClassifier, MixtureBuffer
 from ast_toolkit.agents.sac import Actor, episode_transitions
 from ast_toolkit.campaign import Campaign
-from ast_toolkit.evaluate import SerialEvaluator
+from ast_toolkit.evaluation.local import SerialEvaluator
 from ast_toolkit.policies import policy_from_spec
 from ast_toolkit.policies.params import GaussianMLPPolicy, parameterisation
 

@@ -16,9 +16,9 @@ from ast_toolkit import runfolder as rf
 from ast_toolkit.analysis.report import ReportError, load_run
 from ast_toolkit.campaign import Campaign, CampaignError
 from ast_toolkit.cli import app
-from ast_toolkit.evaluate import SerialEvaluator
+from ast_toolkit.evaluation.base import Outcome, Retries
+from ast_toolkit.evaluation.local import SerialEvaluator
 from ast_toolkit.fileio import atomic_file, atomic_write_text, json_default, to_json
-from ast_toolkit.tasks import Outcome, Retries
 
 from .test_campaign import _short
 
@@ -28,8 +28,8 @@ PACKAGE = Path(ast_toolkit.__file__).parent
 
 def _fresh_modules(module: str) -> list[str]:
     code = (f"import sys, {module}; print(sorted(m for m in sys.modules if m.split('.')[0] == 'jsbsim' or "
-            "m.startswith(('ast_toolkit.campaign', 'ast_toolkit.evaluate', 'ast_toolkit.agents', 'ast_toolkit.sim',"
-            " 'ast_toolkit.traces', 'ast_toolkit.behaviour'))))")
+            "m.startswith(('ast_toolkit.campaign', 'ast_toolkit.evaluation.local', 'ast_toolkit.agents', 'ast_toolkit.sim',"
+            " 'ast_toolkit.traces', 'ast_toolkit.measures.behaviour'))))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.replace("'", '"'))
 
@@ -51,14 +51,14 @@ def _imports(path: Path) -> set[str]:
 
 
 def test_the_evaluators_import_one_way():
-    # The Ray backend and the shared task module never import the process backend (make_evaluator,
-    # in ast_toolkit.evaluate, imports the Ray backend lazily): no evaluate <-> evaluate_ray cycle.
-    assert "ast_toolkit.evaluate" not in _imports(PACKAGE / "evaluate_ray.py")
-    assert not {"ast_toolkit.evaluate", "ast_toolkit.evaluate_ray"} & _imports(PACKAGE / "tasks.py")
+    # The Ray backend and the shared protocol never import the process backend (make_evaluator, in
+    # ast_toolkit.evaluation.local, imports the Ray backend lazily): no local <-> ray cycle.
+    assert "ast_toolkit.evaluation.local" not in _imports(PACKAGE / "evaluation" / "ray.py")
+    assert not {"ast_toolkit.evaluation.local", "ast_toolkit.evaluation.ray"} & _imports(PACKAGE / "evaluation" / "base.py")
 
 
 def test_no_module_reaches_into_the_campaign_for_the_run_folder():
-    names = ["compare.py", "analysis/report.py", *(f"cli/{p.name}" for p in sorted((PACKAGE / "cli").glob("*.py")))]
+    names = ["experiments/compare.py", "analysis/report.py", *(f"cli/{p.name}" for p in sorted((PACKAGE / "cli").glob("*.py")))]
     assert len(names) > 4
     for name in names:
         imported = _imports(PACKAGE / name)
@@ -66,8 +66,8 @@ def test_no_module_reaches_into_the_campaign_for_the_run_folder():
 
 
 def test_the_schema_names_the_oracles_and_descriptors_of_the_simulator():
-    from ast_toolkit.behaviour import DESCRIPTORS
     from ast_toolkit.contract import ORACLES
+    from ast_toolkit.measures.behaviour import DESCRIPTORS
 
     assert rf.ORACLE_COLUMNS == tuple(f"{o}_s" for o in ORACLES)
     assert rf.DESCRIPTOR_COLUMNS == DESCRIPTORS

@@ -21,7 +21,7 @@ from ast_toolkit.agents.torch_codec import (
 )
 from ast_toolkit.campaign import Campaign
 from ast_toolkit.cli import app
-from ast_toolkit.evaluate import SerialEvaluator
+from ast_toolkit.evaluation.local import SerialEvaluator
 
 from .test_campaign import _short
 from .test_rl import SAC_KEYS, TINY

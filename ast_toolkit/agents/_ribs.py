@@ -1,7 +1,7 @@
 """What MAP-Elites and CMA-ME share: a pyribs scheduler over the behaviour grid, checkpointed as data.
 
 The archive is a :class:`ribs.archives.GridArchive` over the four behaviour descriptors of
-:mod:`ast_toolkit.behaviour`, ``COVERAGE_BINS`` cells each (the coverage grid of ``compare``),
+:mod:`ast_toolkit.measures.behaviour`, ``COVERAGE_BINS`` cells each (the coverage grid of ``compare``),
 and the objective is the campaign fitness. pyribs objects are not saved (that would need
 pickling); the checkpoint is the seed and the history of (solutions, objectives, measures,
 valid), which :meth:`RibsAgent._load` replays into a fresh scheduler, checking that it asks for the
@@ -20,7 +20,7 @@ from ribs.archives import GridArchive
 from ribs.schedulers import Scheduler
 
 from ast_toolkit.agents.base import Agent, Candidate, Result
-from ast_toolkit.behaviour import COVERAGE_BINS, DESCRIPTORS
+from ast_toolkit.measures.behaviour import COVERAGE_BINS, DESCRIPTORS
 
 
 class _ValidOnlyScheduler(Scheduler):

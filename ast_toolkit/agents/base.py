@@ -69,7 +69,7 @@ class Result:
             and attackers keep it out of their archives and replay buffers.
         failed: True when any oracle fired (a finding).
         obs_sum, obs_sq_sum, obs_count: sums of the observations seen, for state normalisation.
-        descriptor: the episode's behaviour descriptors, (4,) in [0, 1] (:mod:`ast_toolkit.behaviour`).
+        descriptor: the episode's behaviour descriptors, (4,) in [0, 1] (:mod:`ast_toolkit.measures.behaviour`).
         observations: (T, 17) scaled observations the policy saw, when the attacker wants transitions.
         actions: (T, 2) the actions it took, frame by frame.
         rewards: (T,) the extrinsic reward of each frame (d, deg), with transitions.

@@ -29,7 +29,7 @@ Variants (keys of the config; the defaults are the ICM with learned features and
   predictor trained to match it; the intrinsic reward of a frame is |pred(s) - psi(s)|^2 / 2, high
   on states unlike those trained on. No action enters, so it cannot be fooled by unpredictable
   inputs, and there is no encoder to collapse. The ``icm_*`` keys size and train it.
-* ``intrinsic = "descriptor"``: curiosity over the behaviour descriptors (:mod:`ast_toolkit.behaviour`):
+* ``intrinsic = "descriptor"``: curiosity over the behaviour descriptors (:mod:`ast_toolkit.measures.behaviour`):
   f^i is the mean distance of the episode's descriptor to its ``descriptor_k`` nearest descriptors in
   an archive of every earlier valid episode (the novelty of NS-ES; mixed with f^e this is Conti et
   al.'s NSR-ES). A kNN archive rather than a learned model of descriptors: a descriptor is four
@@ -72,8 +72,8 @@ from ast_toolkit.agents.torch_codec import (
     load_module_state,
     module_state,
 )
-from ast_toolkit.behaviour import DESCRIPTORS
 from ast_toolkit.contract import ACTION_DIM, OBS_DIM
+from ast_toolkit.measures.behaviour import DESCRIPTORS
 
 
 class ICM(nn.Module):

@@ -2,7 +2,7 @@
 
 Source: Conti et al. (2018), *Improving Exploration in Evolution Strategies for Deep Reinforcement
 Learning via a Population of Novelty-Seeking Agents*; a baseline of the thesis talk. The novelty
-of a candidate is the mean distance from its behaviour descriptor (:mod:`ast_toolkit.behaviour`)
+of a candidate is the mean distance from its behaviour descriptor (:mod:`ast_toolkit.measures.behaviour`)
 to its ``k`` nearest neighbours in an archive of the descriptors seen in earlier generations; the
 ES update of :mod:`ast_toolkit.agents.es` uses z(novelty) as its fitness. After each generation
 the candidates' descriptors join the archive. (One novelty-seeking agent; the paper's
@@ -23,7 +23,7 @@ from pydantic import Field
 
 from ast_toolkit.agents.base import Candidate, Result, register
 from ast_toolkit.agents.es import ES, ESConfig, zscore
-from ast_toolkit.behaviour import DESCRIPTORS
+from ast_toolkit.measures.behaviour import DESCRIPTORS
 
 
 def novelty(points: np.ndarray, archive: np.ndarray, k: int) -> np.ndarray:

@@ -12,10 +12,10 @@ episodes (the traces: every failure traced and the best of each generation):
   features of ``STATE_FEATURES``, standardised),
 
 each with its explained-variance shares and its top loadings (what drives each component), the
-failures marked by mechanism (:mod:`ast_toolkit.analysis.mechanism`).
+failures marked by mechanism (:mod:`ast_toolkit.measures.mechanism`).
 
 Every failing episode is named by its trip's root cause, the counterfactual attribution of
-:mod:`ast_toolkit.attribution`, which the episodes table records for every tripped episode
+:mod:`ast_toolkit.measures.attribution`, which the episodes table records for every tripped episode
 (``mechanism``, ``cause``, ``causes``), traced or not; the failures table gives each one's causes with
 their shares of d, and each mechanism's figure its representative's. A run folder written before
 those columns gets its trips named from their traces where traced and by the rules on the facts of
@@ -50,7 +50,11 @@ import numpy as np  # noqa: E402
 from matplotlib.text import Text  # noqa: E402
 from sklearn.decomposition import PCA  # noqa: E402
 
-from ast_toolkit.analysis.mechanism import (  # noqa: E402
+from ast_toolkit.contract import ORACLES  # noqa: E402
+from ast_toolkit.fileio import atomic_write_bytes, atomic_write_text  # noqa: E402
+from ast_toolkit.measures.attribution import DISSIMILAR  # noqa: E402
+from ast_toolkit.measures.facts import FACT_COLUMNS  # noqa: E402
+from ast_toolkit.measures.mechanism import (  # noqa: E402
     ATTRIBUTION_COLUMNS,
     MECHANISMS,
     Finding,
@@ -61,10 +65,6 @@ from ast_toolkit.analysis.mechanism import (  # noqa: E402
     row_failed,
     row_times,
 )
-from ast_toolkit.attribution import DISSIMILAR  # noqa: E402
-from ast_toolkit.contract import ORACLES  # noqa: E402
-from ast_toolkit.fileio import atomic_write_bytes, atomic_write_text  # noqa: E402
-from ast_toolkit.mechanism_facts import FACT_COLUMNS  # noqa: E402
 from ast_toolkit.requirements import by_column, rho_column, time_column  # noqa: E402
 from ast_toolkit.runfolder import (  # noqa: E402
     EPISODES_FILE,
@@ -240,7 +240,7 @@ def load_run(path: str | Path) -> RunData:
             finding=finding))
     # Each falsified requirement of a valid episode is a failure too, named by the requirement.
     for row in rows:
-        if row["valid"] != "1":
+        if not row.valid:
             continue
         for name in run.requirements:
             t_s = _num(row, time_column(name), path / EPISODES_FILE)
@@ -486,7 +486,7 @@ def _first(run: RunData, oracles: tuple[str, ...]) -> tuple[int | None, float | 
     sim_s = 0.0
     for n, row in enumerate(sorted(run.rows, key=lambda r: int(r["episode"])), start=1):
         sim_s += float(row["duration_s"] or 0.0)
-        if row.get("valid") == "1" and any(row.get(f"{o}_s") for o in oracles):
+        if any(row.fired(o) for o in oracles):
             return n, sim_s
     return None, None
 
@@ -517,7 +517,7 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
     for r in runs:
         # A failure oracle counts in valid episodes only (an invalid episode is never a finding);
         # sim_fault counts the invalid ones.
-        counts = {o: sum(1 for row in r.rows if row.get(f"{o}_s") and (o == "sim_fault" or row["valid"] == "1"))
+        counts = {o: sum(1 for row in r.rows if row.get(f"{o}_s") and (o == "sim_fault" or row.valid))
                   for o in ORACLES}
         n_fail, s_fail = _first(r, failure_oracles)
         n_trip, s_trip = _first(r, ("monitor_trip",))
@@ -527,11 +527,11 @@ def build_report(run_dirs: list[str | Path], out: str | Path) -> Path:
             "budget_sim_seconds": r.info["budget"]["sim_seconds"], "episodes": r.info["episodes"],
             "sim_seconds": r.info["sim_seconds"], "scenario": r.scenario.name,
             "toolkit": r.info["versions"]["ast_toolkit"], "jsbsim": r.info["versions"]["jsbsim"],
-            "best_max_d_deg": max((float(x["max_d_deg"]) for x in r.rows if x["max_d_deg"] and x["valid"] == "1"),
+            "best_max_d_deg": max((float(x["max_d_deg"]) for x in r.rows if x["max_d_deg"] and x.valid),
                                   default=0.0),
             "episodes_to_first_trip": n_trip, "sim_s_to_first_trip": s_trip,
             "episodes_to_first_failure": n_fail, "sim_s_to_first_failure": s_fail,
-            "failing_episodes": len({f.episode for f in r.failures}), "invalid_episodes": sum(1 for x in r.rows if x["valid"] != "1"),
+            "failing_episodes": len({f.episode for f in r.failures}), "invalid_episodes": sum(1 for x in r.rows if not x.valid),
             "traces": len(r.traces), "trip_facts_in_table": r.has_facts,
             **{f"n_{o}": c for o, c in counts.items()},
         })
@@ -699,9 +699,9 @@ def requirement_summary(runs: list[RunData]) -> list[dict[str, Any]]:
     for r in runs:
         ordered = sorted(r.rows, key=lambda x: int(x["episode"]))
         for name in r.requirements:
-            valid = [x for x in ordered if x["valid"] == "1" and x.get(rho_column(name))]
+            valid = [x for x in ordered if x.valid and x.get(rho_column(name))]
             falsified = [n for n, x in enumerate(ordered, start=1)
-                         if x["valid"] == "1" and x.get(time_column(name))]
+                         if x.valid and x.get(time_column(name))]
             out.append({"run": r.label, "requirement": name, "formula": next(
                 q.formula for q in r.scenario.requirements if q.name == name),
                 "falsified_episodes": len(falsified),
@@ -768,7 +768,7 @@ def _facts_note(runs: list[RunData]) -> str:
     if rules:
         return (f"{', '.join(r.label for r in rules)}: this run folder predates the attribution columns of "
                 "episodes.csv, so its traced trips are named from their traces and the others by the rules on "
-                "their trip facts (ast_toolkit/analysis/mechanism.py)." + (f" {_facts_note(old)}" if old else ""))
+                "their trip facts (ast_toolkit/measures/mechanism.py)." + (f" {_facts_note(old)}" if old else ""))
     if not old:
         return ""
     unknown = sum(1 for r in old for f in r.failures if f.mechanism == UNKNOWN)
@@ -921,7 +921,7 @@ def _html(runs, overview, failures, clusters, pca_views, figures, req_rows=()) -
         parts.append("</table>")
     n_fail = len({(f["run"], f["episode"]) for f in failures})
     parts.append(f"<h2>Failure mechanisms</h2><p>{n_fail} failing episode(s), each trip named by its root "
-                 "cause (<code>ast_toolkit/attribution.py</code>: MON's lane re-run with one of COM's factors "
+                 "cause (<code>ast_toolkit/measures/attribution.py</code>: MON's lane re-run with one of COM's factors "
                  "at a time, ranked by the share of d each removes), in "
                  f"{len(clusters)} mechanism(s). Commands are run from the folder the campaign was started in.</p>")
     note = _facts_note(runs)

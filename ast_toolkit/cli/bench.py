@@ -21,7 +21,7 @@ def bench_sim_cmd(
 ) -> None:
     """Environment rollout steps/s against raw JSBSim steps/s, same aircraft and step, one run."""
     sc = load(scenario)
-    from ast_toolkit.bench import bench_sim
+    from ast_toolkit.experiments.throughput import bench_sim
     from ast_toolkit.policies.attacks import Noise
 
     with console.status("measuring ..."):
@@ -40,7 +40,7 @@ def bench_workers_cmd(
 ) -> None:
     """Evaluation throughput with 1 and 2 worker processes, side by side in one run."""
     sc = load(scenario)
-    from ast_toolkit.bench import bench_workers
+    from ast_toolkit.experiments.throughput import bench_workers
 
     with console.status("measuring ..."):
         b = bench_workers(sc, episodes=episodes, repeats=repeats)
@@ -59,7 +59,7 @@ def bench_trace_cmd(
 ) -> None:
     """Size, write and read time of one episode's trace, against the time to fly that episode."""
     sc = load(scenario)
-    from ast_toolkit.bench import bench_trace
+    from ast_toolkit.experiments.throughput import bench_trace
 
     try:
         policy = build_attack(attack, [], sc.fcc.frame_s)
@@ -80,7 +80,7 @@ def bench_stl_cmd(
 ) -> None:
     """Robustness of the five built-in oracles as STL requirements on a nominal episode, against flying it."""
     sc = load(scenario)
-    from ast_toolkit.bench import bench_stl
+    from ast_toolkit.experiments.throughput import bench_stl
     from ast_toolkit.policies import NOMINAL
 
     with console.status("measuring ..."):
@@ -102,8 +102,8 @@ def bench_ray_cmd(
 ) -> None:
     """Evaluation throughput on Ray actors against worker processes, same workers, one run."""
     sc = load(scenario)
-    from ast_toolkit.bench import bench_ray
-    from ast_toolkit.tasks import EvaluatorError
+    from ast_toolkit.evaluation.base import EvaluatorError
+    from ast_toolkit.experiments.throughput import bench_ray
 
     try:
         with console.status("measuring ..."):
@@ -146,7 +146,7 @@ def bench_sac_pendulum_cmd(
                   f"(solved above -300)")
 
 
-# -- the mutation benchmark and the mechanisms benchmark (ast_toolkit.benchmarks) ----------------
+# -- the mutation benchmark and the mechanisms benchmark (ast_toolkit.experiments.benchmarks) ----------------
 
 _RL_BUDGET = ("RL attackers (sac, ramp_kl, ramp_w, leads) get the same simulated time instead: the budget times "
               "the duration of the nominal episode (seed 0, no attack), as a campaign.sim_seconds budget")
@@ -188,7 +188,8 @@ def bench_mutants_cmd(
     """Mutation score: per attacker, the planted MON differences it trips (a campaign per mutant and
     seed, stopped at its first trip or the budget), the episodes it took, the cause named against the
     planted one, and whether the false-alarm control tripped. Interrupted, the same command continues."""
-    from ast_toolkit.benchmarks import (
+    from ast_toolkit.cli.common import err_console
+    from ast_toolkit.experiments.benchmarks import (
         MANIFEST_PATH,
         BenchmarkError,
         check_manifest,
@@ -196,7 +197,6 @@ def bench_mutants_cmd(
         run_mutants,
         write_mutant_tables,
     )
-    from ast_toolkit.cli.common import err_console
 
     runs = runs or Path("runs") / "bench-mutants"
     out = out or runs
@@ -242,8 +242,8 @@ def bench_mechanisms_cmd(
     (high-frequency input, integrator drift, landing bounce / mode mismatch) have all tripped, or at
     the budget; the table gives the mechanisms found and the episodes to each one's first trip.
     Interrupted, the same command continues."""
-    from ast_toolkit.benchmarks import BenchmarkError, run_mechanisms, write_mechanism_tables
     from ast_toolkit.cli.common import err_console
+    from ast_toolkit.experiments.benchmarks import BenchmarkError, run_mechanisms, write_mechanism_tables
 
     sc = load(scenario)
     runs = runs or Path("runs") / "bench-mechanisms"

@@ -40,7 +40,7 @@ def run(
     """Run a search campaign from the campaign section of a scenario file (flags override it)."""
     from ast_toolkit.agents.base import AgentError
     from ast_toolkit.campaign import CampaignError
-    from ast_toolkit.tasks import EvaluatorError
+    from ast_toolkit.evaluation.base import EvaluatorError
 
     evaluator = None
     try:
@@ -95,7 +95,7 @@ def _start(scenario: Path | None, updates: dict, params: list[str], out: Path | 
     reach leaves nothing behind; the evaluator is closed when the campaign cannot start."""
     from ast_toolkit.agents.base import AgentParamsError
     from ast_toolkit.campaign import Campaign
-    from ast_toolkit.evaluate import make_evaluator
+    from ast_toolkit.evaluation.local import make_evaluator
 
     sc = load(scenario)
     if params:
@@ -199,7 +199,7 @@ def _run_campaign(camp, label: str) -> dict:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     from ast_toolkit.campaign import CampaignStopped
-    from ast_toolkit.tasks import EvaluatorError
+    from ast_toolkit.evaluation.base import EvaluatorError
 
     c = camp.scenario.campaign
     # The bar counts the budget that applies: episodes, or simulated seconds (an environment-step
@@ -284,7 +284,7 @@ def _trips_by_mechanism(rows: list[dict[str, str]]) -> str:
     """The monitor trips of the episodes table counted by their root-cause mechanism, most first."""
     counts: dict[str, int] = {}
     for row in rows:
-        if row.get("monitor_trip_s") and row.get("valid") == "1":  # invalid episodes are never failures
+        if row.fired("monitor_trip"):  # invalid episodes are never failures
             name = row.get("mechanism") or "not named"
             counts[name] = counts.get(name, 0) + 1
     return ", ".join(f"{n} {name}" for name, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))) or "none"
@@ -322,7 +322,7 @@ def compare(
     """Run every attacker over seeds at one budget and write the comparison table (Markdown and CSV)."""
     from ast_toolkit.agents import AGENTS, AgentError
     from ast_toolkit.campaign import CampaignError, CampaignStopped
-    from ast_toolkit.compare import Budget, requirements_table, run_all, summarise, write_tables
+    from ast_toolkit.experiments.compare import Budget, requirements_table, run_all, summarise, write_tables
 
     sc = load(scenario)
     if policy is not None:

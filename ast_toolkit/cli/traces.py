@@ -111,10 +111,9 @@ def trace_cmd(
     own trace). Exit code 1 if the flight differs from what episodes.csv recorded for it.
     """
     from ast_toolkit.policies import PolicySpecError, policy_from_spec
+    from ast_toolkit.runfolder import RunFolderError, check_no_links
     from ast_toolkit.sim.core import rollout
     from ast_toolkit.traces import write_trace
-
-    from ast_toolkit.runfolder import RunFolderError, check_no_links
 
     for name in ("scenario.toml", "episodes.csv"):
         if not (run_dir / name).is_file():

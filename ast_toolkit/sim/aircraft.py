@@ -24,8 +24,8 @@ from typing import Protocol
 import numpy as np
 from scipy.optimize import root
 
-from ast_toolkit import constants as P
 from ast_toolkit.scenario import AircraftConfig
+from ast_toolkit.sim import properties as P
 from ast_toolkit.sim.model import GROUND_SPOILER_CMD, model_root
 
 # JSBSim reads this when the executive is created: level 0 silences its console banner and notes.

@@ -42,7 +42,6 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ast_toolkit import constants as P
 from ast_toolkit.contract import (
     AIRCRAFT_COLUMNS,
     COLUMNS,
@@ -57,6 +56,7 @@ from ast_toolkit.contract import (
 from ast_toolkit.lanes import Lane, Monitor
 from ast_toolkit.policies import Policy
 from ast_toolkit.scenario import OraclesConfig, Scenario
+from ast_toolkit.sim import properties as P
 from ast_toolkit.sim.aircraft import Aircraft, TrimError, trim_approach
 from ast_toolkit.sim.operator import Operator
 

@@ -1,6 +1,6 @@
 """Name a failure by its mechanism: by its root cause, from a counterfactual replay of the lanes.
 
-A monitor trip is named by :func:`ast_toolkit.attribution.attribute`: MON's lane is re-run over the
+A monitor trip is named by :func:`ast_toolkit.measures.attribution.attribute`: MON's lane is re-run over the
 trip's window with one of COM's factors in place of its own at a time (its samples of u, of q, of
 the radio altitude and strut; its integrator; its mode sequence; each lane parameter the two lanes
 do not share), and the factor that removes the most of d is the cause. Its mechanism:
@@ -13,7 +13,7 @@ do not share), and the factor that removes the most of d is the cause. Its mecha
 
 :class:`Finding` carries the name, the top factor's key (``cause``) and the one-line text of the top
 causes with their shares (``causes``), and, as evidence, the per-frame facts at the trip of
-:mod:`ast_toolkit.mechanism_facts` (``trip_*`` columns of ``episodes.csv``).
+:mod:`ast_toolkit.measures.facts` (``trip_*`` columns of ``episodes.csv``).
 
 The **rules** on those facts (:func:`decide`) are the fallback, for a run folder written before the
 attribution columns, whose table holds the facts only: applied in this order, the first that holds
@@ -44,11 +44,18 @@ from typing import Any
 
 import numpy as np
 
-from ast_toolkit.attribution import BOUNCE, HIGH_FREQUENCY, INTEGRATOR, OTHER, ReplayMismatch, attribute
-from ast_toolkit.mechanism_facts import ATTRIBUTION_COLUMNS, TripFacts, facts_from_row, trip_facts
+from ast_toolkit.measures.attribution import (
+    BOUNCE,
+    HIGH_FREQUENCY,
+    INTEGRATOR,
+    OTHER,
+    ReplayMismatch,
+    attribute,
+)
+from ast_toolkit.measures.facts import ATTRIBUTION_COLUMNS, TripFacts, facts_from_row, trip_facts
 from ast_toolkit.scenario import Scenario
 
-#: The named mechanisms (a parameter cause is ``dissimilar lanes: <name>``, :data:`ast_toolkit.attribution.DISSIMILAR`).
+#: The named mechanisms (a parameter cause is ``dissimilar lanes: <name>``, :data:`ast_toolkit.measures.attribution.DISSIMILAR`).
 MECHANISMS = (HIGH_FREQUENCY, INTEGRATOR, BOUNCE, OTHER)
 __all__ = ["ATTRIBUTION_COLUMNS", "BOUNCE", "FAILURE_ORACLES", "HIGH_FREQUENCY", "INTEGRATOR", "MECHANISMS", "OTHER",
            "Finding", "MissingFacts", "attribution_row", "classify", "classify_row", "decide", "first_failure",
@@ -121,8 +128,8 @@ def _finding(oracle: str, times_s: Mapping[str, float | None], facts: TripFacts 
 def attribution_row(column: Callable[[str], np.ndarray], trip_time_s: float | None,
                     scenario: Scenario) -> dict[str, str | None]:
     """The :data:`ATTRIBUTION_COLUMNS` of one episode: its trip's mechanism, top factor and causes'
-    text (:func:`ast_toolkit.attribution.attribute`), or None each without a trip. A trip whose
-    lanes do not replay (:class:`~ast_toolkit.attribution.ReplayMismatch`, not seen with the
+    text (:func:`ast_toolkit.measures.attribution.attribute`), or None each without a trip. A trip whose
+    lanes do not replay (:class:`~ast_toolkit.measures.attribution.ReplayMismatch`, not seen with the
     simulator's own episodes) is named by the rules, with an empty cause and the reason as text."""
     if trip_time_s is None:
         return dict.fromkeys(ATTRIBUTION_COLUMNS)
@@ -173,7 +180,7 @@ def row_times(row: Mapping[str, Any]) -> dict[str, float | None]:
 
 def row_failed(row: Mapping[str, Any]) -> bool:
     """Whether an episodes-table row is a finding: a valid episode in which a failure oracle fired."""
-    return row.get("valid") == "1" and any(t is not None for t in row_times(row).values())
+    return row.valid and any(t is not None for t in row_times(row).values())
 
 
 def classify_row(row: Mapping[str, Any], scenario: Scenario) -> Finding | None:

@@ -2,9 +2,9 @@
 
 :class:`ProcessEvaluator` runs them in worker processes, each holding one simulator created once
 (at the worker's start) and reused; :class:`SerialEvaluator` runs them in this process. Both are
-behind the same interface (:class:`ast_toolkit.tasks.Evaluator`), and so is the Ray backend,
-across machines (:class:`ast_toolkit.evaluate_ray.RayEvaluator`, an optional extra, imported by
-:func:`make_evaluator` only when asked for; it imports :mod:`ast_toolkit.tasks`, never this module).
+behind the same interface (:class:`ast_toolkit.evaluation.base.Evaluator`), and so is the Ray backend,
+across machines (:class:`ast_toolkit.evaluation.ray.RayEvaluator`, an optional extra, imported by
+:func:`make_evaluator` only when asked for; it imports :mod:`ast_toolkit.evaluation.base`, never this module).
 Every task carries its own episode seed and policy spec, so outcomes do not depend on the number of
 workers or the order in which they finish.
 
@@ -12,7 +12,7 @@ Faults never lose a task and never end a campaign: a rollout that raises is trie
 then recorded as an invalid outcome with its error; a worker process that dies is replaced and the
 one task it was flying is flown again (at most ``max_attempts`` times, then recorded invalid); the
 tasks of the other workers are not touched. Every backend decides "fly again or record invalid"
-with the same policy (:class:`ast_toolkit.tasks.Retries`).
+with the same policy (:class:`ast_toolkit.evaluation.base.Retries`).
 """
 
 from __future__ import annotations
@@ -29,8 +29,16 @@ from multiprocessing import connection
 from multiprocessing.connection import Connection
 from typing import Any
 
+from ast_toolkit.evaluation.base import (
+    MAX_ATTEMPTS,
+    Evaluator,
+    Outcome,
+    Retries,
+    Task,
+    default_workers,
+    run_task,
+)
 from ast_toolkit.scenario import Scenario, scenario_from_dict
-from ast_toolkit.tasks import MAX_ATTEMPTS, Evaluator, Outcome, Retries, Task, default_workers, run_task
 
 
 class SerialEvaluator:
@@ -259,7 +267,7 @@ def make_evaluator(scenario: Scenario, workers: int = 0, backend: str = "process
     if backend == "process":
         return ProcessEvaluator(scenario, workers)
     if backend == "ray":
-        from ast_toolkit.evaluate_ray import RayEvaluator  # imports Ray itself, only now
+        from ast_toolkit.evaluation.ray import RayEvaluator  # imports Ray itself, only now
 
         return RayEvaluator(scenario, workers, address)
     raise ValueError(f"unknown evaluation backend {backend!r}; allowed: {', '.join(BACKENDS)}")

@@ -3,8 +3,8 @@
 Pure numpy on an episode's data, read by column name: the campaign records these facts for every
 episode (the ``trip_*`` columns of ``episodes.csv``), and the analysis reads them back from the
 table or computes them from a trace, so every failing episode is named by the same rules
-(:mod:`ast_toolkit.analysis.mechanism`) whether it was traced or not. The facts are the evidence
-beside a trip's root-cause attribution (:mod:`ast_toolkit.attribution`), and what the rules name a
+(:mod:`ast_toolkit.measures.mechanism`) whether it was traced or not. The facts are the evidence
+beside a trip's root-cause attribution (:mod:`ast_toolkit.measures.attribution`), and what the rules name a
 trip by in a run folder written before the attribution columns. This module imports neither
 the simulator nor the analysis.
 
@@ -26,15 +26,9 @@ from typing import Any
 
 import numpy as np
 
+from ast_toolkit.runfolder.schema import ATTRIBUTION_COLUMNS, FACT_COLUMNS  # noqa: F401 (the schema's)
 from ast_toolkit.scenario import Scenario
 
-#: The episodes-table columns of the facts (empty when the monitor did not trip).
-FACT_COLUMNS = ("trip_d_deg", "trip_integrator_gap_deg", "trip_median_du_dps", "trip_modes_differ",
-                "trip_wow_changed")
-#: The episodes-table columns of a trip's root-cause attribution (:mod:`ast_toolkit.attribution`,
-#: written by :func:`ast_toolkit.analysis.mechanism.attribution_row`): the mechanism's name, the top
-#: factor's key and the one-line text of the top causes; empty when the monitor did not trip.
-ATTRIBUTION_COLUMNS = ("mechanism", "cause", "causes")
 #: Frames of u before the trip whose changes are compared (the median of 10 changes).
 DU_FRAMES = 10
 

@@ -49,13 +49,13 @@ from typing import Any, Literal, TypeVar
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from ast_toolkit import runfolder as rf
-from ast_toolkit.analysis.mechanism import BOUNCE, HIGH_FREQUENCY, INTEGRATOR, MissingFacts, classify_row
 from ast_toolkit.campaign import Campaign, CampaignError
-from ast_toolkit.evaluate import make_evaluator
+from ast_toolkit.evaluation.base import Evaluator
+from ast_toolkit.evaluation.local import make_evaluator
 from ast_toolkit.fileio import atomic_write_text
+from ast_toolkit.measures.mechanism import BOUNCE, HIGH_FREQUENCY, INTEGRATOR, MissingFacts, classify_row
 from ast_toolkit.policies.base import Policy, PolicySpecError, policy_from_spec
 from ast_toolkit.scenario import LaneParams, Scenario, ScenarioError, load_scenario
-from ast_toolkit.tasks import Evaluator
 
 #: The benchmark's manifest in the repository.
 MANIFEST_PATH = Path(__file__).resolve().parent.parent / "scenarios" / "benchmarks" / "mutants.toml"
@@ -447,13 +447,13 @@ def _first_trip(rows: list[dict[str, str]]) -> tuple[int, float, dict[str, str]]
     sim_s = 0.0
     for n, row in enumerate(rows, 1):
         sim_s += float(row["duration_s"]) if row.get("duration_s") else 0.0
-        if row.get("valid") == "1" and row.get("monitor_trip_s"):
+        if row.fired("monitor_trip"):
             return n, sim_s, row
     return None
 
 
 def _best_sd(rows: list[dict[str, str]]) -> float:
-    vals = [float(r["sustained_d_deg"]) for r in rows if r.get("valid") == "1" and r.get("sustained_d_deg")]
+    vals = [float(r["sustained_d_deg"]) for r in rows if r.valid and r.get("sustained_d_deg")]
     return max(vals, default=0.0)
 
 
@@ -601,7 +601,7 @@ def mutants_markdown(results: list[MutantRun], bench: Benchmark, command: str) -
         f"Manifest: `{bench.path.name}`. Each campaign stops at its first monitor trip or its budget. A mutant is "
         "found when it trips in at least one seed; the mutation score is over the trippable mutants flown. The "
         "control (identical lanes, no MON delay) must never trip. Mechanism: the first trip's, as "
-        "`ast_toolkit.analysis.mechanism.classify_row` names it (the root-cause attribution's name; the rules "
+        "`ast_toolkit.measures.mechanism.classify_row` names it (the root-cause attribution's name; the rules "
         "for a run folder without the attribution's columns); cause: the episodes table's `cause` column (the "
         "top factor of the attribution) against the planted factor, `-` where the table has none.",
         "",

@@ -16,7 +16,7 @@ from ast_toolkit.sim.core import rollout
 from ast_toolkit.traces import read_trace, write_trace
 
 if TYPE_CHECKING:
-    from ast_toolkit.evaluate import Evaluator, Task
+    from ast_toolkit.evaluation.local import Evaluator, Task
 
 
 @dataclass(frozen=True)
@@ -94,7 +94,7 @@ def bench_workers(scenario: Scenario, episodes: int = 8, repeats: int = 3) -> Wo
     Each pool is started and warmed (its simulators created) before it is timed; the two are
     measured alternately ``repeats`` times.
     """
-    from ast_toolkit.evaluate import ProcessEvaluator, Task
+    from ast_toolkit.evaluation.local import ProcessEvaluator, Task
     from ast_toolkit.policies.attacks import Noise
 
     tasks = [Task(i, 1000 + i, Noise().spec()) for i in range(episodes)]
@@ -158,8 +158,8 @@ def bench_ray(scenario: Scenario, episodes: int = 16, repeats: int = 3, workers:
     Raises:
         EvaluatorError: Ray not installed, or the cluster cannot be joined.
     """
-    from ast_toolkit.evaluate import ProcessEvaluator, Task
-    from ast_toolkit.evaluate_ray import RayEvaluator
+    from ast_toolkit.evaluation.local import ProcessEvaluator, Task
+    from ast_toolkit.evaluation.ray import RayEvaluator
     from ast_toolkit.policies.attacks import Noise
 
     tasks = [Task(i, 1000 + i, Noise().spec()) for i in range(episodes)]

@@ -16,8 +16,8 @@ successful runs):
   largest j whose coverage 1 - 2 P(Bin(n, 1/2) <= j - 1) is at least 95 % (j = 1 when no j reaches
   it; the coverage reached is given). A censored bound reads "> B";
 * ``mechanisms``: distinct failure mechanisms per seed (mean) and over all seeds, and their names:
-  every failing episode named by :mod:`ast_toolkit.analysis.mechanism`, a trip by its root cause
-  (the counterfactual attribution of :mod:`ast_toolkit.attribution` that ``episodes.csv`` records;
+  every failing episode named by :mod:`ast_toolkit.measures.mechanism`, a trip by its root cause
+  (the counterfactual attribution of :mod:`ast_toolkit.measures.attribution` that ``episodes.csv`` records;
   in run folders from before it, the attribution of its trace where traced, else the rules on its
   trip facts; in folders from before those, its trace, and untraced trips are left out);
 * ``causes``: the trips of all seeds counted by their top factor (``sample:u``,
@@ -25,7 +25,7 @@ successful runs):
 * ``failures``: mean number of episodes with any oracle fired, per seed;
 * ``best d``: median over seeds of the largest discrepancy reached, deg;
 * ``coverage``: mean number of behaviour-space cells visited per seed (the grid of
-  :mod:`ast_toolkit.behaviour`: 4 descriptors x 5 bins = 625 cells), and the cells of all seeds;
+  :mod:`ast_toolkit.measures.behaviour`: 4 descriptors x 5 bins = 625 cells), and the cells of all seeds;
 * ``failing cells``: the same for the cells of the episodes in which any failure oracle fired
   (distinct failures, in behaviour terms).
 
@@ -53,22 +53,21 @@ from statistics import mean, median
 
 from scipy.stats import binom, binomtest
 
-from ast_toolkit.analysis.mechanism import Finding, MissingFacts, classify, classify_row
-from ast_toolkit.behaviour import covered_cells, failing_cells
 from ast_toolkit.campaign import Campaign, CampaignError
-from ast_toolkit.evaluate import make_evaluator
+from ast_toolkit.evaluation.base import Evaluator
+from ast_toolkit.evaluation.local import make_evaluator
 from ast_toolkit.fileio import atomic_write_text
+from ast_toolkit.measures.behaviour import covered_cells, failing_cells
+from ast_toolkit.measures.mechanism import Finding, MissingFacts, classify, classify_row
 from ast_toolkit.requirements import time_column
 from ast_toolkit.runfolder import (
-    EPISODES_FILE,
     RUN_FILE,
     SCENARIO_FILE,
     RunFolderError,
-    read_csv,
+    read_episodes,
     read_run_json,
 )
 from ast_toolkit.scenario import Scenario, ScenarioError, load_scenario
-from ast_toolkit.tasks import Evaluator
 
 TABLE_COLUMNS = ("attacker", "policy", "seeds", "tripped", "episodes_to_trip_mean", "episodes_to_trip_median",
                  "sim_s_to_trip_mean", "sim_s_to_trip_median", "failures_mean", "best_d_median_deg",
@@ -141,7 +140,7 @@ def run_findings(run_dir: Path) -> list[Finding]:
         return classify(tr.__getitem__, tr.events, scenario)
 
     found = []
-    for row in read_csv(run_dir / EPISODES_FILE):
+    for row in read_episodes(run_dir)[0]:
         try:
             f = classify_row(row, scenario)
         except MissingFacts:  # a run folder from before the trip facts: the trace, if there is one
@@ -225,7 +224,7 @@ def summarise(out: Path, agents: list[str], seeds: int) -> list[dict[str, object
         for seed in range(seeds):
             d = run_dir_for(out, agent, seed)
             infos.append(read_run_json(d))
-            rows = read_csv(d / EPISODES_FILE)
+            rows = read_episodes(d)[0]
             cells, bad = covered_cells(rows), failing_cells(rows)
             cover.append(len(cells))
             union |= cells
@@ -278,7 +277,7 @@ def first_falsification(rows: list[dict[str, str]], names: tuple[str, ...]) -> i
     """Episodes (in candidate order, counted from 1) up to the first valid one that falsified any of
     the requirements ``names`` (its ``req_<name>_s`` cell set), or None."""
     for n, row in enumerate(sorted(rows, key=lambda r: int(r["episode"])), start=1):
-        if row.get("valid") == "1" and any(row.get(time_column(name)) for name in names):
+        if row.valid and any(row.get(time_column(name)) for name in names):
             return n
     return None
 
@@ -290,7 +289,7 @@ def requirements_table(out: Path, agents: list[str], seeds: int, names: tuple[st
         return []
     table: list[dict[str, object]] = []
     for agent in agents:
-        runs = [read_csv(run_dir_for(out, agent, seed) / EPISODES_FILE) for seed in range(seeds)]
+        runs = [read_episodes(run_dir_for(out, agent, seed))[0] for seed in range(seeds)]
         for label, which in [*((n, (n,)) for n in names), ("any", names)]:
             efforts = [e for e in (first_falsification(rows, which) for rows in runs) if e is not None]
             low, high = clopper_pearson(len(efforts), seeds)
@@ -341,7 +340,7 @@ def to_markdown(table: list[dict[str, object]], scenario: Scenario, budget: Budg
         "1 - 2 P(Bin(n, 1/2) <= j - 1) is at least 95 % (j = 1 when none is; the coverage reached is given); "
         "a censored bound reads \"> B\". Mean / median over the seeds that tripped only. Mechanisms: distinct failure "
         "mechanisms per seed (mean) and over all seeds, every failing episode named by its root cause (the "
-        "counterfactual attribution of ast_toolkit/attribution.py); the mechanisms and the trips' top causes of all "
+        "counterfactual attribution of ast_toolkit/measures/attribution.py); the mechanisms and the trips' top causes of all "
         "seeds are listed below the table. "
         "Coverage in cells of the 625-cell behaviour grid, "
         "failing cells the cells of the episodes in which any oracle fired.",

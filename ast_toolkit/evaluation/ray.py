@@ -1,10 +1,10 @@
 """The Ray backend: rollouts on long-lived Ray actors, on this machine or across a cluster.
 
-:class:`RayEvaluator` is an :class:`~ast_toolkit.evaluate.Evaluator` like the process backend:
+:class:`RayEvaluator` is an :class:`~ast_toolkit.evaluation.local.Evaluator` like the process backend:
 one actor per worker slot, each holding its own scenario and simulator, created once in the
-actor's constructor and reused for every task. Only the :class:`~ast_toolkit.evaluate.Task`
+actor's constructor and reused for every task. Only the :class:`~ast_toolkit.evaluation.local.Task`
 (index, episode seed, policy spec as JSON-like data) goes out and only the
-:class:`~ast_toolkit.evaluate.Outcome` (the episode record) comes back; traces are written by the
+:class:`~ast_toolkit.evaluation.local.Outcome` (the episode record) comes back; traces are written by the
 campaign, on the driver, as with the other backends. Tasks are handed to whichever actor is idle,
 one at a time, so a slow node never holds up the rest; outcomes come back in task order and,
 every task carrying its own seed, do not depend on the number of actors.
@@ -31,8 +31,7 @@ from collections.abc import Callable
 from types import ModuleType
 from typing import Any
 
-from ast_toolkit.scenario import Scenario, scenario_from_dict
-from ast_toolkit.tasks import (
+from ast_toolkit.evaluation.base import (
     MAX_ATTEMPTS,
     EvaluatorError,
     Outcome,
@@ -41,6 +40,7 @@ from ast_toolkit.tasks import (
     default_workers,
     run_task,
 )
+from ast_toolkit.scenario import Scenario, scenario_from_dict
 
 #: The message for ``backend = "ray"`` without Ray installed.
 RAY_MISSING = ("the ray backend needs Ray, an optional extra: pip install 'ast_toolkit[ray]' "

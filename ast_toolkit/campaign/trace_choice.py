@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from ast_toolkit.behaviour import coverage_cell
 from ast_toolkit.contract import Episode
+from ast_toolkit.measures.behaviour import coverage_cell
 from ast_toolkit.scenario import CampaignConfig
 
 

@@ -1,9 +1,9 @@
 """What every evaluation backend shares: the task, its outcome, the backend's interface, one rollout
 in this process, and the retry policy ("fly again, or record invalid").
 
-The backends (:mod:`ast_toolkit.evaluate`'s processes and the serial one, and
-:mod:`ast_toolkit.evaluate_ray`'s Ray actors) import this module and none imports another's, but
-for :func:`ast_toolkit.evaluate.make_evaluator`, which imports the Ray backend lazily.
+The backends (:mod:`ast_toolkit.evaluation.local`'s processes and the serial one, and
+:mod:`ast_toolkit.evaluation.ray`'s Ray actors) import this module and none imports another's, but
+for :func:`ast_toolkit.evaluation.local.make_evaluator`, which imports the Ray backend lazily.
 """
 
 from __future__ import annotations

@@ -63,7 +63,7 @@ def covered_cells(rows: list[dict[str, str]]) -> set[tuple[int, ...]]:
     """Coverage-grid cells visited by the valid episodes of an episodes table (rows of episodes.csv)."""
     cells = set()
     for r in rows:
-        if r["valid"] == "1":
+        if r.valid:
             cells.add(coverage_cell(np.array([float(r[k]) for k in DESCRIPTORS])))
     return cells
 

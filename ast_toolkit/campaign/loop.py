@@ -8,10 +8,10 @@ they return into), so the results do not depend on the number of workers or the 
 
 The run folder is :mod:`ast_toolkit.runfolder`'s (its files, schemas and version); every file is
 written atomically, so an interruption at any moment leaves it consistent, and ``--resume``
-(:mod:`ast_toolkit.resume`) continues from the last completed generation and ends with the same
+(:mod:`ast_toolkit.campaign.resume`) continues from the last completed generation and ends with the same
 files as an uninterrupted run. Traces are saved of failures and of each generation's best (and of
 each candidate group's best, the group in the trace's metadata), chosen by
-:mod:`ast_toolkit.trace_choice`; the fitness is one of :mod:`ast_toolkit.objectives`. The scenario's
+:mod:`ast_toolkit.campaign.trace_choice`; the fitness is one of :mod:`ast_toolkit.measures.objectives`. The scenario's
 ``[[requirements]]`` (:mod:`ast_toolkit.requirements`) are evaluated here, in the campaign's process,
 on every valid episode: their robustness, time and deciding sub-formula are columns of the row, a
 falsified one is an event of the episode (so a failure for the counters, the trace choice and the
@@ -42,12 +42,15 @@ import ast_toolkit
 from ast_toolkit import runfolder as rf
 from ast_toolkit.agents.base import Agent, Result, make_agent
 from ast_toolkit.agents.torch_codec import OlderCheckpointError
-from ast_toolkit.analysis.mechanism import attribution_row
-from ast_toolkit.behaviour import DESCRIPTORS, descriptors
+from ast_toolkit.campaign.resume import campaign_settings, resumed_scenario
+from ast_toolkit.campaign.trace_choice import TraceChoice
 from ast_toolkit.contract import ORACLES
-from ast_toolkit.evaluate import make_evaluator
-from ast_toolkit.mechanism_facts import episode_fact_row
-from ast_toolkit.objectives import OBJECTIVES, sustained_d
+from ast_toolkit.evaluation.base import Evaluator, Outcome, Task
+from ast_toolkit.evaluation.local import make_evaluator
+from ast_toolkit.measures.behaviour import DESCRIPTORS, descriptors
+from ast_toolkit.measures.facts import episode_fact_row
+from ast_toolkit.measures.mechanism import attribution_row
+from ast_toolkit.measures.objectives import OBJECTIVES, sustained_d
 from ast_toolkit.policies.params import Parameterisation, parameterisation
 from ast_toolkit.requirements import (
     Requirements,
@@ -57,11 +60,8 @@ from ast_toolkit.requirements import (
     robustness_fitness,
     verdict_row,
 )
-from ast_toolkit.resume import campaign_settings, resumed_scenario
 from ast_toolkit.runfolder import EPISODE_COLUMNS, RunFolderError, fmt, settings_hash
 from ast_toolkit.scenario import Scenario
-from ast_toolkit.tasks import Evaluator, Outcome, Task
-from ast_toolkit.trace_choice import TraceChoice
 from ast_toolkit.traces import write_trace
 
 
@@ -102,7 +102,7 @@ def _rows_before(path: Path, required: tuple[str, ...], generation: int) -> list
     rows, _ = rf.read_table(path, required)
     integers = [c for c in ("episode", "generation", "seed", "valid", "episodes") if c in required]
     rf.check_cells(path, rows, integers)
-    return [r for r in rows if int(r["generation"]) < generation]
+    return [rf.EpisodeRow(r) for r in rows if int(r["generation"]) < generation]
 
 
 def _failed_unflown(run_dir: Path) -> bool:
@@ -153,7 +153,7 @@ class Campaign:
         self.requirements = Requirements(scenario.requirement_specs())
         self.episode_columns = EPISODE_COLUMNS + requirement_columns(self.requirements.names)
         self._evaluator = evaluator
-        self.rows: list[dict[str, str]] = []
+        self.rows: list[rf.EpisodeRow] = []
         self.generations: list[dict[str, str]] = []
         self.best: list[dict[str, Any]] = []
         self.next_index = 0
@@ -208,7 +208,7 @@ class Campaign:
         ``updates`` (dotted scenario keys, e.g. ``{"campaign.episodes": 800}``) may extend the
         budget or change the workers and the backend (a campaign started on one machine can go on
         on a Ray cluster); what would change the search itself is refused
-        (:mod:`ast_toolkit.resume`), and so is a run folder of a newer version.
+        (:mod:`ast_toolkit.campaign.resume`), and so is a run folder of a newer version.
         """
         run_dir = Path(run_dir)
         try:
@@ -468,7 +468,7 @@ class Campaign:
         traces = self._save_traces(gen, outcomes, fitness, specs, descs, groups)
         self.trace_s += time.perf_counter() - t_trace
         for o, f, desc, v in zip(outcomes, fitness, descs, verdicts, strict=True):
-            self.rows.append(self._row(gen, o, f, desc, traces.get(o.index), v))
+            self.rows.append(rf.EpisodeRow(self._row(gen, o, f, desc, traces.get(o.index), v)))
             self._account(o)
         self._update_best(candidates, specs, fitness, outcomes)
         self.next_index += len(tasks)
