@@ -58,7 +58,7 @@ from ast_toolkit.policies.base import Policy, PolicySpecError, policy_from_spec
 from ast_toolkit.scenario import LaneParams, Scenario, ScenarioError, load_scenario
 
 #: The benchmark's manifest in the repository.
-MANIFEST_PATH = Path(__file__).resolve().parent.parent / "scenarios" / "benchmarks" / "mutants.toml"
+MANIFEST_PATH = Path(__file__).resolve().parents[2] / "scenarios" / "benchmarks" / "mutants.toml"
 
 #: The three named mechanisms ``bench mechanisms`` looks for, in table order.
 NAMED_MECHANISMS = (HIGH_FREQUENCY, INTEGRATOR, BOUNCE)
