@@ -51,7 +51,7 @@ KNOWN_AIRCRAFT = ("A320",)
 
 #: The documented default scenario, shipped inside the package (``ast-toolkit run`` without a
 #: SCENARIO flies it). ``scenarios/a320_landing.toml`` of the repository holds the same text.
-DEFAULT_SCENARIO_PATH = Path(__file__).resolve().parent / "data" / "a320_landing.toml"
+DEFAULT_SCENARIO_PATH = Path(__file__).resolve().parent.parent / "data" / "a320_landing.toml"
 
 #: The name and description the documented default scenario file gives (an empty scenario keeps
 #: the model defaults, ``"scenario"`` and ``""``; everything else is the same).
