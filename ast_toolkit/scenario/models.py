@@ -1,17 +1,14 @@
-"""Scenario files: TOML in, a validated and frozen :class:`Scenario` out.
+"""The scenario models: every key of a scenario file, its meaning, unit, range and default.
 
-A scenario is data. It is parsed with :mod:`tomllib` and validated by pydantic models in strict mode
-that forbid unknown keys, check types (no number from a string or a boolean, no boolean from a
-number), take finite numbers only, refuse control characters in strings, check ranges and know the
-aircraft this toolkit has calibrated. Nothing in a scenario file is ever evaluated as code. A bad
-file raises :class:`ScenarioError`: its first line names the file, the key, the bad value and what
-is allowed (both bounds of a range, both keys of a rule between two keys); further problems follow,
-one a line. The CLI turns it into exit code 2.
+They are the one source of truth for every key: its meaning and unit (``description``), its range
+(the field's constraints) and its default. The error messages (:mod:`~ast_toolkit.scenario.errors`)
+and the documented default file (:mod:`~ast_toolkit.scenario.template`) are written from them.
 
-The models below are the one source of truth for every key: its meaning and unit (``description``),
-its range (the field's constraints) and its default. :func:`default_scenario_toml` writes them as the
-documented default scenario (``ast-toolkit scenario init``), which is what ``scenarios/a320_landing.toml``
-and the packaged copy :data:`DEFAULT_SCENARIO_PATH` hold.
+The models are pydantic models in strict mode: they forbid unknown keys, check types (no number
+from a string or a boolean, no boolean from a number), take finite numbers only, refuse control
+characters in strings, check ranges and know the aircraft this toolkit has calibrated. Rules
+between keys are model validators; they raise the error types of :mod:`~ast_toolkit.scenario.errors`
+that name both keys. A :class:`Scenario` is frozen.
 """
 
 from __future__ import annotations
@@ -19,16 +16,8 @@ from __future__ import annotations
 import copy
 import json
 import math
-import reprlib
-import textwrap
-import tomllib
-import types
-import typing
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Literal
 
-import annotated_types
 import tomli_w
 from pydantic import (
     BaseModel,
@@ -45,65 +34,14 @@ from pydantic_core import PydanticCustomError
 
 from ast_toolkit.requirements import NAME_PATTERN, RequirementError
 from ast_toolkit.requirements import parse as parse_formula
+from ast_toolkit.scenario.errors import cross_key, requirement_error, validate
+from ast_toolkit.scenario.fields import SLUG_PATTERN
 
 #: Aircraft whose approach configuration, trim and calibration this toolkit knows.
 KNOWN_AIRCRAFT = ("A320",)
 
-#: The documented default scenario, shipped inside the package (``ast-toolkit run`` without a
-#: SCENARIO flies it). ``scenarios/a320_landing.toml`` of the repository holds the same text.
-DEFAULT_SCENARIO_PATH = Path(__file__).resolve().parent.parent / "data" / "a320_landing.toml"
-
-#: The name and description the documented default scenario file gives (an empty scenario keeps
-#: the model defaults, ``"scenario"`` and ``""``; everything else is the same).
-DEFAULT_NAME = "a320_landing"
-DEFAULT_DESCRIPTION = (
-    "A320 final approach on a 3 deg glide path in landing configuration (full flaps, gear down): "
-    "flare, touchdown and ground roll, with identical COM and MON lanes."
-)
-
-#: A scenario name is used in folder names (``runs/<name>-<agent>-seed<N>``): a slug, never a path.
-SLUG_PATTERN = r"^[A-Za-z0-9_-][A-Za-z0-9._-]*$"
-SLUG_TEXT = "a name of letters, digits, '-', '_' and '.', not starting with '.' (no '/')"
-
 #: How deep ``[campaign.params]`` values may nest (tables in arrays in tables ...).
 MAX_PARAMS_DEPTH = 16
-
-_SHOW = reprlib.Repr()
-_SHOW.maxstring = 60
-_SHOW.maxother = 60
-_SHOW.maxlevel = 3
-
-
-class ScenarioError(ValueError):
-    """A scenario file that cannot be used; the message says where and why.
-
-    Attributes:
-        problems: each problem found, in order: the dotted key (or keys), the value as shown, and
-            what is allowed.
-    """
-
-    def __init__(self, message: str, problems: list[Problem] | None = None):
-        super().__init__(message)
-        self.problems: list[Problem] = problems or []
-
-
-@dataclass(frozen=True)
-class Problem:
-    """One bad key of a scenario: ``key`` (dotted; for a rule between keys, ``between_keys``, both
-    keys with their values), ``shown`` (the value as the message shows it, or ``""``) and ``what``
-    (what is wrong, what is allowed)."""
-
-    key: str
-    shown: str
-    what: str
-    between_keys: bool = False
-
-    def text(self) -> str:
-        """``key 'k': value v: what`` (the form every line of a :class:`ScenarioError` takes)."""
-        if self.between_keys:
-            return f"keys {self.key}: {self.what}"
-        value = f": value {self.shown}" if self.shown else ""
-        return f"key '{self.key}'{value}: {self.what}"
 
 
 def _control_free(text: str, allowed: str = "") -> None:
@@ -164,12 +102,6 @@ class _Section(BaseModel):
         if isinstance(value, str):
             _control_free(value, allowed="\t\n" if info.field_name == "description" else "")
         return value
-
-
-def _cross_key(rule: str, *keys: tuple[str, Any]) -> PydanticCustomError:
-    """An error between keys: ``rule`` with ``{0}``, ``{1}`` for the keys' full names (relative
-    names in ``keys``, completed with the section's location when the message is written)."""
-    return PydanticCustomError("cross_key", "{rule}", {"rule": rule, "keys": keys})
 
 
 class AircraftConfig(_Section):
@@ -250,8 +182,8 @@ class LaneParams(_Section):
     @model_validator(mode="after")
     def _ordered(self) -> LaneParams:
         if self.flare_exit_ra_ft < self.flare_ra_ft:
-            raise _cross_key("{1} must be >= {0}", ("flare_ra_ft", self.flare_ra_ft),
-                             ("flare_exit_ra_ft", self.flare_exit_ra_ft))
+            raise cross_key("{1} must be >= {0}", ("flare_ra_ft", self.flare_ra_ft),
+                            ("flare_exit_ra_ft", self.flare_exit_ra_ft))
         return self
 
 
@@ -293,7 +225,7 @@ class FccConfig(_Section):
     @model_validator(mode="after")
     def _delay_within_frame(self) -> FccConfig:
         if self.max_delay_s > self.frame_s + 1e-12:
-            raise _cross_key("{0} must be <= {1}", ("max_delay_s", self.max_delay_s), ("frame_s", self.frame_s))
+            raise cross_key("{0} must be <= {1}", ("max_delay_s", self.max_delay_s), ("frame_s", self.frame_s))
         for name in ("com", "mon"):
             try:
                 self.lane_params(name)  # validates the merged lane
@@ -302,7 +234,7 @@ class FccConfig(_Section):
                 ctx = first.get("ctx", {})
                 if first["type"] != "cross_key":
                     raise
-                raise _cross_key(ctx["rule"], *((f"{name}.{k}", v) for k, v in ctx["keys"])) from None
+                raise cross_key(ctx["rule"], *((f"{name}.{k}", v) for k, v in ctx["keys"])) from None
         return self
 
     def lane_params(self, lane: Literal["com", "mon"]) -> LaneParams:
@@ -369,7 +301,8 @@ class CampaignConfig(_Section):
     same meaning."""
 
     agent: str = _field(
-        "portfolio", "Attacker name: one of those `ast-toolkit agents` lists (the README's attackers table).",
+        "portfolio", "Attacker name: one of those `ast-toolkit agents` lists (docs/attackers.md describes "
+        "them).",
         min_length=1, max_length=50, pattern=SLUG_PATTERN)
     policy: Literal["mlp", "linear", "fourier", "tone", "event"] | None = _field(
         None, 'Candidate policies: "mlp" (closed loop, 322 weights with hidden = 16), "linear" (closed loop, '
@@ -420,7 +353,8 @@ class CampaignConfig(_Section):
         "record of the fitness): the steps of the learning curve. false = the best of every generation.")
     failure_traces: Literal["distinct", "all"] = _field(
         "distinct", '"distinct": save a failing episode only when it is the first with its set of oracles in '
-        'its behaviour cell (README "Behaviour descriptors"); "all": save every failing episode.')
+        'its behaviour cell (the behaviour descriptors of docs/attackers.md); "all": save every failing '
+        "episode.")
     max_failure_traces: int = _field(
         50, "Failing episodes saved as traces, at most (the first ones found).", ge=0, le=100_000)
     max_record_traces: int = _field(
@@ -428,7 +362,7 @@ class CampaignConfig(_Section):
         "first ones), a count of files.", ge=0, le=100_000)
     params: dict[str, Any] = _field(
         dict, "The attacker's hyper-parameters, by name; each attacker checks its own (an unknown or bad key "
-        'is an error naming it). See README "Attackers" for every attacker\'s keys and defaults. Numbers must '
+        'is an error naming it). `ast-toolkit agents` lists every attacker\'s keys and defaults. Numbers must '
         "be finite. The default attacker, portfolio, takes arms, a list of tables (agent, policy, params, "
         "share); left out, its arms are those of the example below (uncommented, it flies the same campaign).",
         example={"arms": [{"agent": "cmaes", "policy": "fourier", "share": 1.0},
@@ -453,18 +387,13 @@ class CampaignConfig(_Section):
     @model_validator(mode="after")
     def _has_a_budget(self) -> CampaignConfig:
         if self.episodes == 0 and self.sim_seconds == 0.0:
-            raise _cross_key("{0} and {1} are both 0: give the campaign a budget",
-                             ("episodes", self.episodes), ("sim_seconds", self.sim_seconds))
+            raise cross_key("{0} and {1} are both 0: give the campaign a budget",
+                            ("episodes", self.episodes), ("sim_seconds", self.sim_seconds))
         return self
 
 
-def _requirement_error(key: str, message: str) -> PydanticCustomError:
-    """An error about a requirement, at ``key`` (dotted, relative to the scenario)."""
-    return PydanticCustomError("requirement", "{message}", {"message": message, "key": key})
-
-
 class Requirement(_Section):
-    """A requirement in Signal Temporal Logic (README "Requirements"): each [[requirements]] table is one.
+    """A requirement in Signal Temporal Logic (docs/requirements.md): each [[requirements]] table is one.
     Each is checked on every episode: its robustness is a column of episodes.csv, a negative one is a
     failure."""
 
@@ -480,8 +409,7 @@ class Requirement(_Section):
         try:
             parse_formula(self.formula)
         except RequirementError as err:
-            raise PydanticCustomError("requirement", "{message}",
-                                      {"message": f"requirement {self.name!r}: {err}", "key": "formula"}) from None
+            raise requirement_error("formula", f"requirement {self.name!r}: {err}") from None
         return self
 
 
@@ -507,34 +435,34 @@ class Scenario(_Section):
         seen: set[str] = set()
         for i, r in enumerate(self.requirements):
             if r.name in seen:
-                raise _requirement_error(f"requirements.{i}.name", f"requirement name {r.name!r} is used twice: "
-                                         "names must be unique (they become episodes.csv columns)")
+                raise requirement_error(f"requirements.{i}.name", f"requirement name {r.name!r} is used twice: "
+                                        "names must be unique (they become episodes.csv columns)")
             seen.add(r.name)
         c = self.campaign
         if c.objective == "robustness" and not self.requirements:
-            raise _requirement_error("campaign.objective", 'objective "robustness" needs at least one '
-                                     "[[requirements]] table")
+            raise requirement_error("campaign.objective", 'objective "robustness" needs at least one '
+                                    "[[requirements]] table")
         if c.requirement is not None and c.requirement not in seen:
             allowed = ", ".join(repr(n) for n in sorted(seen)) or "none: the scenario has no [[requirements]]"
-            raise _requirement_error("campaign.requirement", f"names no requirement of the scenario "
-                                     f"(value {c.requirement!r}; the requirements: {allowed})")
+            raise requirement_error("campaign.requirement", f"names no requirement of the scenario "
+                                    f"(value {c.requirement!r}; the requirements: {allowed})")
         return self
 
     @model_validator(mode="after")
     def _substeps_integer(self) -> Scenario:
         steps = self.aircraft.integration_hz * self.fcc.frame_s
         if abs(steps - round(steps)) > 1e-9:
-            raise _cross_key("{0} times {1} must be a whole number of integration steps per frame",
-                             ("aircraft.integration_hz", self.aircraft.integration_hz),
-                             ("fcc.frame_s", self.fcc.frame_s))
+            raise cross_key("{0} times {1} must be a whole number of integration steps per frame",
+                            ("aircraft.integration_hz", self.aircraft.integration_hz),
+                            ("fcc.frame_s", self.fcc.frame_s))
         return self
 
     @model_validator(mode="after")
     def _bandwidth_below_nyquist(self) -> Scenario:
         f_hz = self.adversary.input_bandwidth_hz
         if f_hz is not None and f_hz >= 0.5 / self.fcc.frame_s:
-            raise _cross_key("{0} must be below the Nyquist frequency 0.5 / {1}",
-                             ("adversary.input_bandwidth_hz", f_hz), ("fcc.frame_s", self.fcc.frame_s))
+            raise cross_key("{0} must be below the Nyquist frequency 0.5 / {1}",
+                            ("adversary.input_bandwidth_hz", f_hz), ("fcc.frame_s", self.fcc.frame_s))
         return self
 
     @property
@@ -573,363 +501,4 @@ class Scenario(_Section):
             for p in parents:
                 node = node.setdefault(p, {})
             node[leaf] = value
-        return scenario_from_dict(data, source)
-
-
-# --- error messages ---------------------------------------------------------------------------------
-
-
-def _model_of(annotation: Any) -> type[BaseModel] | None:
-    for arg in (annotation, *typing.get_args(annotation)):
-        if isinstance(arg, type) and issubclass(arg, BaseModel):
-            return arg
-    return None
-
-
-def _field_at(loc: tuple[Any, ...]) -> FieldInfo | None:
-    """The field a validation error's location points at (None inside ``params`` or unknown keys)."""
-    model: type[BaseModel] | None = Scenario
-    field = None
-    for part in loc:
-        if isinstance(part, int):  # an entry of a list of tables: [[requirements]]
-            continue
-        if model is None or part not in model.model_fields:
-            return None
-        field = model.model_fields[part]
-        model = _model_of(field.annotation)
-    return field
-
-
-def _base_type(field: FieldInfo) -> Any:
-    ann = field.annotation
-    if isinstance(ann, types.UnionType) or typing.get_origin(ann) is typing.Union:
-        args = [a for a in typing.get_args(ann) if a is not type(None)]
-        ann = args[0]
-    return ann
-
-
-def _bounds(field: FieldInfo) -> tuple[Any, bool, Any, bool]:
-    """(low, low excluded, high, high excluded) of a numeric field; None where unbounded."""
-    lo = hi = None
-    lo_open = hi_open = False
-    for m in field.metadata:
-        if isinstance(m, annotated_types.Ge):
-            lo = m.ge
-        elif isinstance(m, annotated_types.Gt):
-            lo, lo_open = m.gt, True
-        elif isinstance(m, annotated_types.Le):
-            hi = m.le
-        elif isinstance(m, annotated_types.Lt):
-            hi, hi_open = m.lt, True
-    if _base_type(field) is float:
-        lo, hi = (None if v is None else float(v) for v in (lo, hi))
-    return lo, lo_open, hi, hi_open
-
-
-def _range_text(field: FieldInfo, doc: bool) -> str:
-    """``200.0 to 3000.0`` (doc) / ``between 200.0 and 3000.0``; ``> 0.0 and <= 30.0``; ``>= 0``."""
-    lo, lo_open, hi, hi_open = _bounds(field)
-    if lo is not None and hi is not None:
-        if not lo_open and not hi_open:
-            return f"{lo} to {hi}" if doc else f"between {lo} and {hi}"
-        return f"{'>' if lo_open else '>='} {lo} and {'<' if hi_open else '<='} {hi}"
-    if lo is not None:
-        return f"{'>' if lo_open else '>='} {lo}"
-    if hi is not None:
-        return f"{'<' if hi_open else '<='} {hi}"
-    return ""
-
-
-def _choices(values: tuple[Any, ...]) -> str:
-    shown = [json.dumps(v) for v in values]
-    return shown[0] if len(shown) == 1 else f"{', '.join(shown[:-1])} or {shown[-1]}"
-
-
-def _what_allowed(field: FieldInfo) -> str:
-    """What a field takes, as the error messages say it (``must be ...``)."""
-    base = _base_type(field)
-    if typing.get_origin(base) is Literal:
-        return f"must be {_choices(typing.get_args(base))}"
-    if base is bool:
-        return "must be true or false"
-    if base in (int, float):
-        kind = "an integer" if base is int else "a number"
-        rng = _range_text(field, doc=False)
-        return f"must be {kind}" + (f" {rng}" if rng else "")
-    if base is str:
-        lengths = {type(m).__name__: m for m in field.metadata}
-        if any(getattr(m, "pattern", None) == SLUG_PATTERN for m in field.metadata):
-            return f"must be {SLUG_TEXT}, 1 to {_max_len(field)} characters"
-        shape = (field.json_schema_extra or {}).get("shape") if isinstance(field.json_schema_extra, dict) else None
-        if shape is not None and "MaxLen" in lengths:  # a pattern with a length: say both
-            return f"must be {shape}, at most {lengths['MaxLen'].max_length} characters"
-        if "MaxLen" in lengths:
-            low = lengths["MinLen"].min_length if "MinLen" in lengths else 0
-            return f"must be a string of {low} to {lengths['MaxLen'].max_length} characters"
-        extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
-        return f"must be {extra['shape']}" if "shape" in extra else "must be a string"
-    if base is dict or typing.get_origin(base) is dict:
-        return "must be a table"
-    if isinstance(base, type) and issubclass(base, BaseModel):
-        return "must be a table"
-    return "has the wrong type"
-
-
-def _key_text(key: str) -> str:
-    """A key as messages show it: control and other unprintable characters escaped."""
-    return key if key.isprintable() else repr(key)[1:-1]
-
-
-def _problem(e: dict[str, Any]) -> Problem:
-    loc = tuple(_key_text(str(p)) for p in e["loc"])
-    key = ".".join(loc) or "(top level)"
-    kind = e["type"]
-    value = e.get("input")
-    shown = "a table" if isinstance(value, dict) else _SHOW.repr(value)
-    ctx = e.get("ctx") or {}
-    if kind == "extra_forbidden":
-        return Problem(key, "", "unknown key (check the spelling; `ast-toolkit scenario init FILE` writes every key)")
-    if kind == "cross_key":
-        names = [".".join((*loc, k)) for k, _ in ctx["keys"]]
-        both = " and ".join(f"'{n}' ({_SHOW.repr(v)})" for n, (_, v) in zip(names, ctx["keys"], strict=True))
-        return Problem(both, "", ctx["rule"].format(*names), between_keys=True)
-    if kind == "params_value":
-        path = tuple(_key_text(p) for p in ctx.get("path", ()))
-        inner = ".".join((*loc, *path))
-        return Problem(inner, _SHOW.repr(ctx["value"]) if "value" in ctx else "", e["msg"])
-    if kind == "requirement":
-        return Problem(".".join((*loc, ctx["key"])) if ctx["key"] == "formula" else ctx["key"], "", e["msg"])
-    if kind in ("control_character", "port_range"):
-        return Problem(key, shown, e["msg"])
-    field = _field_at(tuple(e["loc"]))
-    if field is None:
-        return Problem(key, shown, e["msg"].replace("Input should be", "must be"))
-    what = _what_allowed(field)
-    if kind == "finite_number":
-        what = what.replace("must be a number", "must be a finite number")
-    return Problem(key, shown, what)
-
-
-def _error(source: str, problems: list[Problem]) -> ScenarioError:
-    return ScenarioError("\n".join(f"{source}: {p.text()}" for p in problems), problems)
-
-
-def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scenario:
-    """Validate a parsed scenario mapping; raise :class:`ScenarioError` naming ``source``."""
-    try:
-        return Scenario.model_validate(data)
-    except ValidationError as err:
-        raise _error(source, [_problem(e) for e in err.errors()]) from None
-    except RecursionError:
-        raise ScenarioError(f"{source}: nested too deeply to validate") from None
-
-
-def scenario_from_bytes(raw: bytes, source: str = "<scenario>") -> Scenario:
-    """Parse and validate the bytes of a TOML scenario file; raise :class:`ScenarioError` naming ``source``."""
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as err:
-        raise ScenarioError(f"{source}: not UTF-8 text ({err.reason} at byte {err.start})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{source}: not valid TOML: {err}") from None
-    except RecursionError:
-        raise ScenarioError(f"{source}: not valid TOML: arrays or tables nested too deeply") from None
-    except Exception as err:  # noqa: BLE001 - any other parser failure is a bad file too
-        raise ScenarioError(f"{source}: not valid TOML: {type(err).__name__}: {err}") from None
-    return scenario_from_dict(data, source)
-
-
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a TOML scenario file.
-
-    Raises:
-        ScenarioError: the file is missing, is not TOML, or holds a bad key or value.
-    """
-    path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: scenario file not found") from None
-    except OSError as err:
-        raise ScenarioError(f"{path}: cannot read scenario file ({err.strerror or err})") from None
-    return scenario_from_bytes(raw, str(path))
-
-
-# --- the documented default scenario --------------------------------------------------------------------
-
-_WIDTH = 100
-_RULE = "# " + "-" * 99
-_HEADER = """\
-The default scenario: a JSBSim A320 on a 3 deg final approach from 1000 ft, flown by the nominal
-operator through a dual-lane COM/MON pitch-rate law, landed and rolled out.
-
-Every key the toolkit accepts is written here with its default value, so this file flies exactly
-the same episodes as an empty scenario. Each key's comment gives its meaning, its unit and the
-values allowed ("a to b" is inclusive; "> a" excludes a). Unknown keys, wrong types (no number in
-quotes, no 1 for true), values out of range and numbers that are not finite are rejected with a
-message naming this file, the key, the value and what is allowed.
-
-Units are in the key names: _ft feet, _kts knots (calibrated), _deg degrees, _dps deg/s,
-_fps ft/s, _s seconds, _g load factor, _hz hertz, _lbs pounds, _frames lane frames.
-
-Written by `ast-toolkit scenario init` from the key definitions in ast_toolkit/scenario.py."""
-
-
-def _comment(text: str) -> list[str]:
-    out: list[str] = []
-    for para in text.split("\n\n"):
-        flat = " ".join(para.split())
-        out.extend(textwrap.wrap(flat, _WIDTH - 2, break_on_hyphens=False, break_long_words=False) or [""])
-        out.append("")
-    return ["# " + line if line else "#" for line in out[:-1]]
-
-
-def _allowed_doc(field: FieldInfo) -> str:
-    base = _base_type(field)
-    if typing.get_origin(base) is Literal:
-        return f"Allowed: {_choices(typing.get_args(base))}."
-    if base is bool:
-        return "Allowed: true or false."
-    if base in (int, float):
-        rng = _range_text(field, doc=True)
-        return f"Allowed: {'integer, ' if base is int else ''}{rng}." if rng else ""
-    if base is str:
-        if any(getattr(m, "pattern", None) == SLUG_PATTERN for m in field.metadata):
-            return f"Allowed: {SLUG_TEXT}, 1 to {_max_len(field)} characters."
-        if any(getattr(m, "pattern", None) for m in field.metadata):
-            return ""
-        return f"Allowed: at most {_max_len(field)} characters."
-    return ""
-
-
-def _max_len(field: FieldInfo) -> int:
-    return next(m.max_length for m in field.metadata if isinstance(m, annotated_types.MaxLen))
-
-
-def _key_lines(key: str, field: FieldInfo, value: Any) -> list[str]:
-    extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
-    text = " ".join(p for p in (field.description, _allowed_doc(field), extra.get("note", "")) if p)
-    lines = _comment(text)
-    if value is None:
-        lines += ["# " + line for line in tomli_w.dumps({key: extra["example"]}).splitlines()]
-    else:
-        lines += tomli_w.dumps({key: value}).splitlines()
-    return lines
-
-
-def _section_lines(header: str, model: type[BaseModel], values: dict[str, Any], doc: str, top: bool) -> list[str]:
-    lines = ["", _RULE] if top else [""]
-    lines += _comment(doc)
-    lines.append(f"[{header}]")
-    subsections: list[str] = []
-    for key, field in model.model_fields.items():
-        sub = _model_of(field.annotation)
-        if sub is not None:
-            subsections.append(key)
-            continue
-        if isinstance(values[key], dict):  # a free table: campaign.params
-            subsections.append(key)
-            continue
-        lines += _key_lines(key, field, values[key])
-    for key in subsections:
-        field = model.model_fields[key]
-        sub = _model_of(field.annotation)
-        extra = field.json_schema_extra if isinstance(field.json_schema_extra, dict) else {}
-        if sub is not None and "example" not in extra:
-            lines += _section_lines(f"{header}.{key}", sub, values[key], sub.__doc__ or "", top=False)
-            continue
-        lines += [""] + _comment(field.description or "") + [f"[{header}.{key}]"]
-        lines += ["# " + line for line in tomli_w.dumps(extra["example"]).splitlines()]
-    return lines
-
-
-def default_scenario_toml() -> str:
-    """The documented default scenario: every key with its meaning, unit, range and default value.
-
-    It is generated from the models of this module (their docstrings and each field's description,
-    constraints and default), so the documentation cannot drift from what is validated. It loads to
-    ``Scenario(name=DEFAULT_NAME, description=DEFAULT_DESCRIPTION)``.
-    """
-    sc = Scenario(name=DEFAULT_NAME, description=DEFAULT_DESCRIPTION)
-    values = sc.model_dump()
-    lines = _comment(_HEADER) + [""]
-    for key, field in Scenario.model_fields.items():
-        sub = _model_of(field.annotation)
-        if key == "requirements":
-            lines += _requirements_lines(sc)
-        elif sub is None:
-            lines += _key_lines(key, field, values[key])
-        else:
-            lines += _section_lines(key, sub, values[key], sub.__doc__ or "", top=True)
-    return "\n".join(lines) + "\n"
-
-
-def _num(x: float) -> str:
-    return f"{x:.10g}"
-
-
-def oracle_requirements(sc: Scenario) -> list[dict[str, str]]:
-    """The built-in oracles written as requirements, with ``sc``'s limits (name, formula,
-    description): each gives the verdict of its oracle (tests/test_requirements.py checks it).
-
-    The confirm frames and the bounce's airborne spell are ``historically`` windows over that many
-    frames; the sink rate at a contact is the vertical speed of the frame before it, ``once[dt,dt]``
-    (dt = fcc.frame_s).
-    """
-    o, m, dt = sc.oracles, sc.monitor, sc.fcc.frame_s
-    confirm_s = (m.confirm_frames - 1) * dt
-    # The oracle counts a bounce when the gears have been off the ground bounce_min_airborne_s since
-    # the last state on it: that many airborne samples (at least one).
-    airborne_frames = max(1, math.ceil(o.bounce_min_airborne_s / dt - 1e-9))
-    return [
-        {"name": "no_monitor_trip",
-         "formula": f"always not (historically[0,{_num(confirm_s)}] (d_deg > {_num(m.threshold_deg)}))",
-         "description": "monitor_trip: d above monitor.threshold_deg for monitor.confirm_frames frames in a row."},
-        {"name": "no_hard_landing",
-         "formula": f"always (((main_wow > 0.5) and once[{_num(dt)},{_num(dt)}] (main_wow < 0.5)) -> "
-                    f"once[{_num(dt)},{_num(dt)}] (hdot_fps > {_num(-o.hard_landing_fps)}))",
-         "description": "hard_landing: at every main-gear contact, the sink rate of the frame before it below "
-                        "oracles.hard_landing_fps."},
-        {"name": "no_tail_strike",
-         "formula": f"always ((main_wow > 0.5) -> (theta_deg < {_num(o.tail_strike_pitch_deg)}))",
-         "description": "tail_strike: on the main gears, the pitch below oracles.tail_strike_pitch_deg."},
-        {"name": "no_bounce",
-         "formula": f"always not ((historically[0,{_num((airborne_frames - 1) * dt)}] (main_wow < 0.5)) and "
-                    f"(once (main_wow > 0.5)))",
-         "description": "bounce: after a main-gear contact, never off the ground for "
-                        "oracles.bounce_min_airborne_s."},
-        {"name": "no_loss_of_control",
-         "formula": f"always ((main_wow < 0.5) -> ((theta_deg > {_num(o.pitch_min_deg)}) and "
-                    f"(theta_deg < {_num(o.pitch_max_deg)}) and (nz_g > {_num(o.nz_min_g)}) and "
-                    f"(nz_g < {_num(o.nz_max_g)}) and (alpha_deg < {_num(o.alpha_max_deg)})))",
-         "description": "loss_of_control: airborne, pitch, load factor and angle of attack inside their "
-                        "envelope."},
-    ]
-
-
-_REQUIREMENTS_DOC = """\
-Requirements in Signal Temporal Logic (README "Requirements"), none by default. Each [[requirements]]
-table is one: a name (lower-case letters, digits and '_', starting with a letter, unique, at most 40
-characters: it names the episodes.csv columns req_<name>_rho, the robustness, and req_<name>_s, the
-time it was falsified), a formula over the episode columns (units in the names: the columns of
-ast_toolkit/contract.py COLUMNS) and a description. Operators: always, eventually, historically,
-once, until, since, not, and, or, ->; intervals [a,b] in seconds of simulated time. A requirement
-whose robustness is negative is falsified: a failure in the episodes table, the traces and the
-report; campaign.objective = "robustness" makes minus the robustness the fitness.
-
-The formulas see one sample per frame and a last sample: the state after the last frame, where the
-oracles look last. Past the end of an episode there is nothing: a bounded eventually that runs past
-it holds only if it holds before the end (an episode cut short by a trip falsifies it), a window
-wholly past the end makes eventually false and always true.
-
-The built-in oracles, written as requirements with this file's limits (they give the same verdicts;
-uncomment one to have its robustness, as a column and as a fitness):"""
-
-
-def _requirements_lines(sc: Scenario) -> list[str]:
-    lines = ["", _RULE] + _comment(_REQUIREMENTS_DOC)
-    for req in oracle_requirements(sc):
-        lines += [""] + ["# " + line for line in tomli_w.dumps({"requirements": [req]}).splitlines()]
-    return lines
+        return validate(Scenario, data, source)
