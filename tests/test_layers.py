@@ -164,7 +164,7 @@ def test_the_contract_imports_nothing_of_the_package_and_only_the_standard_libra
 #: shell, the attackers, which import no simulator); campaigns; the analysis of run folders;
 #: experiments over many campaigns; the command line.
 LAYERS = (
-    {"(root)", "contract", "fileio"},  # (root): ast_toolkit/__init__.py, the version and the env id
+    {"(root)", "contract", "fileio", "seeds"},  # (root): ast_toolkit/__init__.py, the version and the env id
     {"requirements"},
     {"scenario"},
     {"lanes", "policies", "runfolder"},
@@ -209,15 +209,15 @@ def test_the_lane_law_and_the_attribution_sit_beside_the_contract_and_the_scenar
         assert roots - {"numpy", "ast_toolkit"} <= set(sys.stdlib_module_names), (path.name, roots)
 
 
-def test_the_policies_depend_on_the_contract_and_the_file_codec_only():
+def test_the_policies_depend_on_the_contract_the_file_codec_and_the_seed_streams_only():
     # fileio (atomic writes, the one numpy-to-JSON codec) is a leaf like the contract: it imports
     # nothing of the package, so the policies stay at the bottom with it.
     graph = import_graph()
-    assert graph["ast_toolkit.fileio"] == set()
+    assert graph["ast_toolkit.fileio"] == set() and graph["ast_toolkit.seeds"] == set()
     policies = {m for m in graph if m == "ast_toolkit.policies" or m.startswith("ast_toolkit.policies.")}
     assert policies == {"ast_toolkit.policies", *(f"ast_toolkit.policies.{m}" for m in ("attacks", "base", "branch", "event", "nominal", "params"))}
     for m in sorted(policies):
-        assert graph[m] <= policies | {"ast_toolkit.contract", "ast_toolkit.fileio"}, (m, graph[m] - policies)
+        assert graph[m] <= policies | {"ast_toolkit.contract", "ast_toolkit.fileio", "ast_toolkit.seeds"}, (m, graph[m] - policies)
 
 
 def _registering_modules(package_dir: Path, package: str) -> set[str]:
@@ -297,3 +297,18 @@ def test_the_trace_package_imports_nothing_of_the_simulator():
     assert len(traces) >= 4
     reach = {m: sorted(b for b in graph[m] if b == "ast_toolkit.sim" or b.startswith("ast_toolkit.sim.")) for m in traces}
     assert all(not v for v in reach.values()), reach
+
+
+def test_every_seed_salt_is_named_in_the_seed_streams_table():
+    # A generator seeded from a list with a literal integer in it is a seed stream: its salt must be
+    # one of ast_toolkit.seeds' names, so the reproducibility contract is in one table.
+    literal = []
+    for path in sorted(PACKAGE_ROOT.rglob("*.py")):
+        if path.name == "seeds.py":
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if (isinstance(node, ast.Call) and getattr(node.func, "attr", None) in ("SeedSequence", "default_rng")
+                    and node.args and isinstance(node.args[0], ast.List)
+                    and any(isinstance(e, ast.Constant) and isinstance(e.value, int) for e in node.args[0].elts)):
+                literal.append(f"{path.relative_to(PACKAGE_ROOT)}:{node.lineno}")
+    assert literal == []

@@ -24,6 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+import ast_toolkit.seeds as seeds
 from ast_toolkit.fileio import to_json
 from ast_toolkit.policies.params import Parameterisation
 
@@ -272,4 +273,4 @@ def make_agent(name: str, params: dict[str, Any], space: Parameterisation, seed:
     """The attacker ``name`` with its generator seeded from ``seed``."""
     if name not in AGENTS:
         raise AgentError(f"unknown attacker {name!r}; allowed: {', '.join(sorted(AGENTS))}")
-    return AGENTS[name](params, space, np.random.default_rng(np.random.SeedSequence([seed, 0xA6E])))
+    return AGENTS[name](params, space, np.random.default_rng(np.random.SeedSequence([seed, seeds.AGENT])))

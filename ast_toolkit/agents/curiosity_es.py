@@ -61,6 +61,7 @@ import torch
 from pydantic import Field
 from torch import nn
 
+import ast_toolkit.seeds as seeds
 from ast_toolkit.agents.base import Candidate, Result, register
 from ast_toolkit.agents.es import ES, ESConfig, zscore
 from ast_toolkit.agents.ns_es import novelty
@@ -178,7 +179,7 @@ class CuriosityES(ES):
         # Seeded from the generator's state without drawing from it: with phi = 1 the ES samples
         # exactly what the plain ES samples.
         state = self.rng.bit_generator.state["state"]
-        seed = int(np.random.SeedSequence([state["state"] % 2**63, state["inc"] % 2**63, 7]).generate_state(1)[0])
+        seed = int(np.random.SeedSequence([state["state"] % 2**63, state["inc"] % 2**63, seeds.CURIOSITY_TORCH]).generate_state(1)[0])
         self.torch_gen = torch.Generator().manual_seed(seed)
         self.icm: ICM | None = None
         self.rnd: RND | None = None

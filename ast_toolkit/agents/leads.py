@@ -80,6 +80,7 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import nn
 
+import ast_toolkit.seeds as seeds
 from ast_toolkit.agents.base import Candidate, Result, register
 from ast_toolkit.agents.sac import (
     SAC,
@@ -345,7 +346,7 @@ class Leads(SAC):
         c = self.config
         with torch.no_grad():  # symmetry breaking: the skills start as different policies
             self.learner.actor.fc1.weight[:, OBS_DIM:] *= c.skill_init_scale
-        ss = np.random.SeedSequence([self.seed, 3]).generate_state(3)
+        ss = np.random.SeedSequence([self.seed, seeds.LEADS]).generate_state(3)
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(int(ss[0]))
             net = SuccessorNet(OBS_DIM, ACTION_DIM, c.skills, c.sr_hidden, c.sr_features)

@@ -43,6 +43,7 @@ import torch.nn.functional as F
 from pydantic import Field
 from torch import nn
 
+import ast_toolkit.seeds as seeds
 from ast_toolkit.agents.base import Candidate, Result, register
 from ast_toolkit.agents.sac import SAC, Batch, SACAgentConfig
 from ast_toolkit.agents.torch_codec import (
@@ -252,7 +253,7 @@ class _Ramp(SAC):
     def __init__(self, params, space, rng):
         super().__init__(params, space, rng)
         c = self.config
-        ss = np.random.SeedSequence([self.seed, 2]).generate_state(3)
+        ss = np.random.SeedSequence([self.seed, seeds.RAMP]).generate_state(3)
         self.ramp_rng = np.random.default_rng(int(ss[0]))
         self.mixture = MixtureBuffer(c.mixture_size, c.beta)
         self.recent = StateSet(c.recent_size)

@@ -39,6 +39,7 @@ import torch.nn.functional as F
 from pydantic import BaseModel, ConfigDict, Field
 from torch import nn
 
+import ast_toolkit.seeds as seeds
 from ast_toolkit.agents.base import Agent, AgentConfig, AgentError, Candidate, Result, register
 from ast_toolkit.agents.torch_codec import (
     adam_state,
@@ -452,7 +453,7 @@ class SAC(Agent):
         obs_dim = self._learner_obs_dim()
         self.learner = SACLearner(obs_dim, ACTION_DIM, c, seed, actor_hidden=space.hidden)  # c is a SACConfig
         self.buffer = ReplayBuffer(c.buffer_size, obs_dim, ACTION_DIM)
-        self.sample_rng = np.random.default_rng(np.random.SeedSequence([seed, 1]))
+        self.sample_rng = np.random.default_rng(np.random.SeedSequence([seed, seeds.SAC_SAMPLING]))
         self.stored = 0
         if gaussian_mlp_size(space.hidden) != space.dim:
             raise AgentError(f"{self.name}: parameterisation of dim {space.dim} is not a 2x{space.hidden} actor")

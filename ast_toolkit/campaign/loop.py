@@ -2,7 +2,8 @@
 
 A generation is: ``agent.ask()`` -> one policy per candidate -> rollouts (the evaluator) ->
 fitness -> ``agent.tell()`` -> the run folder updated. Candidate number i of the campaign (counted
-from 0 over all generations) flies episode seed ``episode_seed(campaign seed, i)``, unless the
+from 0 over all generations) flies episode seed ``episode_seed(campaign seed, i)`` (the seed streams
+are :mod:`ast_toolkit.seeds`, part of the reproducibility contract), unless the
 candidate carries its own seed (``Candidate.seed``: Go-Explore's returns fly the seed of the episode
 they return into), so the results do not depend on the number of workers or the order they finish in.
 
@@ -43,14 +44,13 @@ from ast_toolkit import runfolder as rf
 from ast_toolkit.agents.base import Agent, Result, make_agent
 from ast_toolkit.agents.torch_codec import OlderCheckpointError
 from ast_toolkit.campaign.resume import campaign_settings, resumed_scenario
+from ast_toolkit.campaign.rows import episode_row, invalid_reason
+from ast_toolkit.campaign.state import CampaignState
 from ast_toolkit.campaign.trace_choice import TraceChoice
-from ast_toolkit.contract import ORACLES
 from ast_toolkit.evaluation.base import Evaluator, Outcome, Task
 from ast_toolkit.evaluation.local import make_evaluator
-from ast_toolkit.measures.behaviour import DESCRIPTORS, descriptors
-from ast_toolkit.measures.facts import episode_fact_row
-from ast_toolkit.measures.mechanism import attribution_row
-from ast_toolkit.measures.objectives import OBJECTIVES, sustained_d
+from ast_toolkit.measures.behaviour import descriptors
+from ast_toolkit.measures.objectives import OBJECTIVES
 from ast_toolkit.policies.params import Parameterisation, parameterisation
 from ast_toolkit.requirements import (
     Requirements,
@@ -58,10 +58,10 @@ from ast_toolkit.requirements import (
     mark_falsified,
     requirement_columns,
     robustness_fitness,
-    verdict_row,
 )
-from ast_toolkit.runfolder import EPISODE_COLUMNS, RunFolderError, fmt, settings_hash
+from ast_toolkit.runfolder import EPISODE_COLUMNS, RunFolderError, settings_hash
 from ast_toolkit.scenario import Scenario
+from ast_toolkit.seeds import episode_seed
 from ast_toolkit.traces import write_trace
 
 
@@ -77,32 +77,13 @@ class CampaignStopped(RuntimeError):
 INVALID_STREAK = 3
 
 
-def invalid_reason(outcome: Outcome) -> str | None:
-    """Why ``outcome`` is invalid (the sim_fault's ``reason``, or ``rollout_error``), None when valid."""
-    ep = outcome.episode
-    if ep is None:
-        return "rollout_error"
-    fault = ep.oracles["sim_fault"]
-    if fault is None:
-        return None
-    return str(fault.evidence.get("reason") or "sim_fault")
-
-
-def invalid_frame(outcome: Outcome) -> int | None:
-    """The frame of the sim_fault of ``outcome`` (from its evidence), None when unknown or valid."""
-    ep = outcome.episode
-    fault = None if ep is None else ep.oracles["sim_fault"]
-    frame = None if fault is None else fault.evidence.get("frame")
-    return None if frame is None else int(frame)
-
-
 def _rows_before(path: Path, required: tuple[str, ...], generation: int) -> list[dict[str, str]]:
     """The rows of a run table before ``generation``, their integer columns checked (RunFolderError
     naming the file, line and column otherwise)."""
     rows, _ = rf.read_table(path, required)
     integers = [c for c in ("episode", "generation", "seed", "valid", "episodes") if c in required]
     rf.check_cells(path, rows, integers)
-    return [rf.EpisodeRow(r) for r in rows if int(r["generation"]) < generation]
+    return [r for r in rows if int(r["generation"]) < generation]
 
 
 def _failed_unflown(run_dir: Path) -> bool:
@@ -114,11 +95,6 @@ def _failed_unflown(run_dir: Path) -> bool:
         return False
     return (isinstance(info, dict) and info.get("status") == "failed" and ckpt is not None
             and ckpt.get("next_index") == 0)
-
-
-def episode_seed(campaign_seed: int, index: int) -> int:
-    """The episode seed of candidate ``index`` of a campaign seeded ``campaign_seed``."""
-    return int(np.random.SeedSequence([campaign_seed, index]).generate_state(1)[0])
 
 
 @dataclass
@@ -155,20 +131,10 @@ class Campaign:
         self._evaluator = evaluator
         self.rows: list[rf.EpisodeRow] = []
         self.generations: list[dict[str, str]] = []
-        self.best: list[dict[str, Any]] = []
-        self.next_index = 0
-        self.episodes_used = 0
-        self.sim_seconds_used = 0.0
-        self.trips = 0
-        self.failures = 0
-        self.best_max_d = 0.0
-        self.first_trip: dict[str, Any] | None = None
+        self.state = CampaignState()
         self.traces = TraceChoice(c)
         self.wall_s = 0.0  # wall time of the generations flown by this process and earlier ones
         self.trace_s = 0.0  # of which writing traces
-        self.invalid_streak = 0  # generations in a row with more than half of their episodes invalid
-        self.streak_reasons: dict[str, int] = {}  # their invalid episodes by reason
-        self.history_lines = 0  # lines of history.jsonl the checkpoint covers
         self._history_len: dict[str, int] = {}  # entries of each append-only state list written so far
         self.settings = campaign_settings(scenario)
         self.stop_reason: str | None = None
@@ -254,10 +220,10 @@ class Campaign:
 
     def _load_checkpoint(self, ckpt: dict[str, Any]) -> None:
         gen = int(ckpt["generation"])
-        self.history_lines = int(ckpt.get("history_lines", 0))
+        self.state = CampaignState.from_checkpoint(ckpt)
         state = ckpt["agent"]
         self.agent.check_state(state)  # a checkpoint of another setting of the attacker: say which, before reading
-        history = rf.read_history(self.run_dir, self.history_lines)
+        history = rf.read_history(self.run_dir, self.state.history_lines)
         missing = [k for k in self.agent.append_only if k not in state["agent"]]
         if missing:  # kept in history.jsonl (a checkpoint of an older version holds them itself)
             state = {**state, "agent": dict(state["agent"])}
@@ -265,16 +231,7 @@ class Campaign:
                 state["agent"][key] = [item for line in history for item in line[key]]
         self._history_len = {k: len(state["agent"].get(k, [])) for k in self.agent.append_only}
         self.agent.load_state_dict(state)
-        self.next_index = int(ckpt["next_index"])
-        self.episodes_used = int(ckpt["episodes_used"])
-        self.sim_seconds_used = float(ckpt["sim_seconds_used"])
-        self.trips, self.failures = int(ckpt["trips"]), int(ckpt["failures"])
         self.traces.load(ckpt)
-        self.best_max_d = float(ckpt["best_max_d"])
-        self.first_trip = ckpt["first_trip"]
-        self.best = ckpt["best"]
-        self.invalid_streak = int(ckpt.get("invalid_streak", 0))
-        self.streak_reasons = {str(k): int(v) for k, v in ckpt.get("streak_reasons", {}).items()}
         timing = rf.read_timing(self.run_dir)
         if timing is not None:
             self.wall_s, self.trace_s = timing
@@ -285,13 +242,13 @@ class Campaign:
             if not (self.run_dir / name).is_file():
                 raise CampaignError(f"{self.run_dir / name}: missing, but the checkpoint covers {gen} generations; "
                                     "the folder is damaged and cannot resume")
-        self.rows = _rows_before(self.run_dir / rf.EPISODES_FILE, rf.EPISODE_REQUIRED, gen)
+        self.rows = [rf.EpisodeRow(r) for r in _rows_before(self.run_dir / rf.EPISODES_FILE, rf.EPISODE_REQUIRED, gen)]
         self.generations = _rows_before(self.run_dir / rf.GENERATIONS_FILE, rf.GENERATION_REQUIRED, gen)
-        if len(self.rows) != self.next_index:
+        if len(self.rows) != self.state.next_index:
             raise RunFolderError(f"{self.run_dir / rf.EPISODES_FILE}: {len(self.rows)} rows before generation {gen}, "
-                                 f"the checkpoint covers {self.next_index} episodes; the folder is damaged and "
+                                 f"the checkpoint covers {self.state.next_index} episodes; the folder is damaged and "
                                  "cannot resume")
-        rf.check_candidates(self.run_dir, self.next_index)
+        rf.check_candidates(self.run_dir, self.state.next_index)
         rf.check_traces(self.run_dir, self.rows)
 
     def _write_run_json(self, status: str) -> None:
@@ -308,13 +265,10 @@ class Campaign:
             "run_dir": str(self.run_dir),  # as given to `run`: the report's commands work from there
             "versions": {"ast_toolkit": ast_toolkit.__version__, "jsbsim": jsbsim.__version__},
             "generations": self.agent.generation,
-            "episodes": self.episodes_used,
-            "sim_seconds": self.sim_seconds_used,
-            "trips": self.trips,
-            "failures": self.failures,
+            **self.state.run_counts(),
             "best_fitness": self.agent.best_fitness if math.isfinite(self.agent.best_fitness) else None,
-            "best_max_d_deg": self.best_max_d,
-            "first_trip": self.first_trip,
+            "best_max_d_deg": self.state.best_max_d,
+            "first_trip": self.state.first_trip,
             "settings_sha256": settings_hash(self.settings),
             "timing": {"wall_s": self.wall_s, "trace_s": self.trace_s,
                        "trace_share": self.trace_s / self.wall_s if self.wall_s else 0.0},
@@ -339,9 +293,9 @@ class Campaign:
         c = self.scenario.campaign
         if self.agent.done:
             return False
-        if c.episodes and self.episodes_used >= c.episodes:
+        if c.episodes and self.state.episodes_used >= c.episodes:
             return False
-        return not (c.sim_seconds and self.sim_seconds_used >= c.sim_seconds)
+        return not (c.sim_seconds and self.state.sim_seconds_used >= c.sim_seconds)
 
     def run(self, on_generation: Callable[[Progress], None] | None = None,
             on_episode: Callable[[Outcome], None] | None = None,
@@ -382,20 +336,20 @@ class Campaign:
         return json.loads((self.run_dir / rf.RUN_FILE).read_text())
 
     def _check_invalid_streak(self) -> None:
-        if self.invalid_streak < INVALID_STREAK:
+        if self.state.invalid_streak < INVALID_STREAK:
             return
-        reason, count = max(self.streak_reasons.items(), key=lambda kv: (kv[1], kv[0]))
-        total = sum(self.streak_reasons.values())
-        first = self.agent.generation - self.invalid_streak
-        self.stop_reason = (f"more than half of the episodes were invalid in {self.invalid_streak} generations in a "
+        reason, count = max(self.state.streak_reasons.items(), key=lambda kv: (kv[1], kv[0]))
+        total = sum(self.state.streak_reasons.values())
+        first = self.agent.generation - self.state.invalid_streak
+        self.stop_reason = (f"more than half of the episodes were invalid in {self.state.invalid_streak} generations in a "
                             f"row (generations {first} to {self.agent.generation - 1}); commonest reason: {reason} "
                             f"({count} of {total} invalid episodes)")
         self._write_run_json("stopped")
         raise CampaignStopped(f"campaign stopped: {self.stop_reason}")
 
     def progress(self) -> Progress:
-        return Progress(self.agent.generation, self.episodes_used, self.sim_seconds_used,
-                        self.agent.best_fitness, self.best_max_d, self.trips, self.failures)
+        return Progress(self.agent.generation, self.state.episodes_used, self.state.sim_seconds_used,
+                        self.agent.best_fitness, self.state.best_max_d, self.state.trips, self.state.failures)
 
     def step(self, evaluator: Evaluator, on_episode: Callable[[Outcome], None] | None = None,
              on_warning: Callable[[str], None] | None = None) -> None:
@@ -407,7 +361,7 @@ class Campaign:
         candidates = agent.ask()
         specs = [space.make(cand.theta, **cand.extra).spec() for cand in candidates]
         tasks = [
-            Task(self.next_index + j, episode_seed(c.seed, self.next_index + j) if candidates[j].seed is None
+            Task(self.state.next_index + j, episode_seed(c.seed, self.state.next_index + j) if candidates[j].seed is None
                  else candidates[j].seed, spec, agent.wants_obs_stats, agent.wants_transitions)
             for j, spec in enumerate(specs)
         ]
@@ -457,29 +411,29 @@ class Campaign:
                            "recorded invalid")
         reasons = [r for r in (invalid_reason(o) for o in outcomes) if r is not None]
         if 2 * len(reasons) > len(outcomes):
-            self.invalid_streak += 1
+            self.state.invalid_streak += 1
             for r in reasons:
-                self.streak_reasons[r] = self.streak_reasons.get(r, 0) + 1
+                self.state.streak_reasons[r] = self.state.streak_reasons.get(r, 0) + 1
         else:
-            self.invalid_streak, self.streak_reasons = 0, {}
+            self.state.invalid_streak, self.state.streak_reasons = 0, {}
 
         t_trace = time.perf_counter()
         groups = [cand.group for cand in candidates]
         traces = self._save_traces(gen, outcomes, fitness, specs, descs, groups)
         self.trace_s += time.perf_counter() - t_trace
         for o, f, desc, v in zip(outcomes, fitness, descs, verdicts, strict=True):
-            self.rows.append(rf.EpisodeRow(self._row(gen, o, f, desc, traces.get(o.index), v)))
+            self.rows.append(rf.EpisodeRow(episode_row(self.scenario, self.episode_columns, self.requirements.names, gen, o, f, desc, traces.get(o.index), v)))
             self._account(o)
         self._update_best(candidates, specs, fitness, outcomes)
-        self.next_index += len(tasks)
+        self.state.next_index += len(tasks)
         self.generations.append({
             "generation": str(gen),
-            "episodes": str(self.episodes_used),
-            "sim_seconds": repr(self.sim_seconds_used),
+            "episodes": str(self.state.episodes_used),
+            "sim_seconds": repr(self.state.sim_seconds_used),
             "best_fitness": repr(agent.best_fitness),
             "mean_fitness": repr(float(np.mean(valid_fit))) if valid_fit else "",
-            "failures": str(self.failures),
-            "trips": str(self.trips),
+            "failures": str(self.state.failures),
+            "trips": str(self.state.trips),
             "metrics": json.dumps(metrics, sort_keys=True),
         })
         rf.append_candidates(self.run_dir, gen, ((t.index, t.seed, t.policy) for t in tasks))
@@ -487,47 +441,22 @@ class Campaign:
         self._write_generation()
 
     def _account(self, o: Outcome) -> None:
-        self.episodes_used += 1
+        self.state.episodes_used += 1
         ep = o.episode
         if ep is None:
             return
-        self.sim_seconds_used += ep.duration_s
+        self.state.sim_seconds_used += ep.duration_s
         if not ep.valid:  # spent budget, never a finding
             return
-        self.best_max_d = max(self.best_max_d, ep.max_d_deg)
+        self.state.best_max_d = max(self.state.best_max_d, ep.max_d_deg)
         if ep.failures:
-            self.failures += 1
+            self.state.failures += 1
         trip = ep.oracles["monitor_trip"]
         if trip is not None:
-            self.trips += 1
-            if self.first_trip is None:
-                self.first_trip = {"episode": o.index, "episodes": self.episodes_used,
-                                   "sim_seconds": self.sim_seconds_used, "time_s": trip.time_s}
-
-    def _row(self, gen: int, o: Outcome, fit: float | None, desc: np.ndarray | None,
-             trace: str | None, verdicts: list[Verdict] | None = None) -> dict[str, str]:
-        ep, sc = o.episode, self.scenario
-        row: dict[str, Any] = {"episode": o.index, "generation": gen, "seed": o.seed, "fitness": fit,
-                               "valid": bool(ep is not None and ep.valid), "error": o.error or "",
-                               "trace": trace, "invalid_reason": invalid_reason(o), "invalid_frame": invalid_frame(o)}
-        if ep is not None:
-            row.update({
-                "return": ep.total_return, "max_d_deg": ep.max_d_deg,
-                "sustained_d_deg": sustained_d(ep["d_deg"], sc.monitor.confirm_frames),
-                "max_d_time_s": ep.max_d_time_s, "duration_s": ep.duration_s, "end_reason": ep.end_reason,
-                "touchdown_sink_fps": ep.touchdown["sink_fps"] if ep.touchdown else None, "bounces": ep.bounces,
-            })
-            for name in ORACLES:
-                row[f"{name}_s"] = ep.oracles[name].time_s if ep.oracles[name] else None
-            if desc is not None:  # an invalid episode has no behaviour descriptors
-                row.update(zip(DESCRIPTORS, (float(x) for x in desc), strict=True))
-            trip = ep.oracles["monitor_trip"]
-            trip_s = None if trip is None else trip.time_s
-            row.update(episode_fact_row(ep.__getitem__, trip_s, sc))
-            # The trip's root cause, for a valid episode (an invalid one is no finding).
-            row.update(attribution_row(ep.__getitem__, trip_s if ep.valid else None, sc))
-        row.update(verdict_row(self.requirements.names, verdicts))
-        return {k: fmt(row.get(k)) for k in self.episode_columns}
+            self.state.trips += 1
+            if self.state.first_trip is None:
+                self.state.first_trip = {"episode": o.index, "episodes": self.state.episodes_used,
+                                   "sim_seconds": self.state.sim_seconds_used, "time_s": trip.time_s}
 
     def _update_best(self, candidates, specs, fitness, outcomes, keep: int = 10) -> None:
         for cand, spec, f, o in zip(candidates, specs, fitness, outcomes, strict=True):
@@ -537,15 +466,15 @@ class Campaign:
                      "policy": spec, "failures": o.episode.failures}
             if cand.group is not None:
                 entry["group"] = cand.group
-            self.best.append(entry)
-        self.best.sort(key=lambda b: (-b["fitness"], b["episode"]))
+            self.state.best.append(entry)
+        self.state.best.sort(key=lambda b: (-b["fitness"], b["episode"]))
         # The ten best, then the best of each candidate group not among them.
-        kept, groups = self.best[:keep], {b.get("group") for b in self.best[:keep]}
-        for b in self.best[keep:]:
+        kept, groups = self.state.best[:keep], {b.get("group") for b in self.state.best[:keep]}
+        for b in self.state.best[keep:]:
             if b.get("group") is not None and b["group"] not in groups:
                 kept.append(b)
                 groups.add(b["group"])
-        self.best = kept
+        self.state.best = kept
 
     def _save_traces(self, gen, outcomes, fitness, specs, descs, groups) -> dict[int, str]:
         """Trace files of this generation's chosen episodes (:class:`TraceChoice`): {episode index:
@@ -562,7 +491,7 @@ class Campaign:
     def _write_generation(self) -> None:
         d = self.run_dir
         rf.write_tables(d, self.rows, self.generations, self.episode_columns)
-        rf.write_best(d, self.best)
+        rf.write_best(d, self.state.best)
         self._write_checkpoint()
         rf.write_timing(d, self.wall_s, self.trace_s)
         self._write_run_json("running")
@@ -580,27 +509,7 @@ class Campaign:
             state = {**state, "agent": inner}
             if self.agent.generation > 0:  # at the start there is no history yet
                 rf.append_history(self.run_dir, line)
-                self.history_lines += 1
-        ckpt = {
-            "generation": self.agent.generation,
-            "next_index": self.next_index,
-            "episodes_used": self.episodes_used,
-            "sim_seconds_used": self.sim_seconds_used,
-            "trips": self.trips,
-            "failures": self.failures,
-            "failure_traces": self.traces.failure_traces,
-            "traced_kinds": self.traces.traced_kinds,
-            "trace_record": self.traces.record if math.isfinite(self.traces.record) else None,
-            "best_max_d": self.best_max_d,
-            "first_trip": self.first_trip,
-            "best": self.best,
-            "record_traces": self.traces.record_traces,
-            "invalid_streak": self.invalid_streak,
-            "streak_reasons": self.streak_reasons,
-            "history_lines": self.history_lines,
-            "agent": state,
-        }
-        if self.traces.group_records:  # only attackers that group their candidates have them
-            ckpt["group_records"] = self.traces.group_records
+                self.state.history_lines += 1
+        ckpt = self.state.checkpoint(self.agent.generation, self.traces, state)
         rf.write_checkpoint(self.run_dir, ckpt)
 

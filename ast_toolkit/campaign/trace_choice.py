@@ -35,6 +35,11 @@ class TraceChoice:
         self.group_records: dict[str, float] = {}  # the same, per candidate group (Candidate.group)
         self.record_traces = 0  # record traces saved (campaign.max_record_traces)
 
+    @property
+    def record_or_none(self) -> float | None:
+        """The record, None before the first (as the checkpoint holds it)."""
+        return self.record if math.isfinite(self.record) else None
+
     def load(self, ckpt: dict[str, Any]) -> None:
         """The counters of a checkpoint."""
         self.failure_traces = int(ckpt["failure_traces"])

@@ -207,7 +207,7 @@ def _run_campaign(camp, label: str) -> dict:
     by_episodes = bool(c.episodes) or not c.sim_seconds
     total = float(c.episodes) if by_episodes else c.sim_seconds
     unit = "episodes" if by_episodes else "simulated s"
-    done = {"episodes": camp.episodes_used, "sim_s": camp.sim_seconds_used}
+    done = {"episodes": camp.state.episodes_used, "sim_s": camp.state.sim_seconds_used}
     base = done["episodes"] if by_episodes else done["sim_s"]
     t0 = time.monotonic()
     terminal = err_console.is_terminal

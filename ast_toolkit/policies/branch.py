@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+import ast_toolkit.seeds as seeds
 from ast_toolkit.policies.base import DEFAULT_FRAME_S, Policy
 
 #: The shape numbers of a segment, in the order of theta and of a chain row.
@@ -108,7 +109,7 @@ class StickyPolicy(Policy):
     def restart(self) -> None:
         """Back to the segment's first frame (its clock and its generator)."""
         self.k = 0
-        self.rng = np.random.default_rng([self.seed, 0x5E6])
+        self.rng = np.random.default_rng([self.seed, seeds.SEGMENT])
         self.action = np.array(_NOMINAL)
 
     def reset(self, rng: np.random.Generator) -> None:
