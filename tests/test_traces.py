@@ -34,9 +34,9 @@ from ast_toolkit.contract import COLUMN_INDEX, COLUMNS, Event
 from ast_toolkit.policies import NOMINAL
 from ast_toolkit.policies.attacks import BangBang, Integrator
 from ast_toolkit.sim.core import rollout
-from ast_toolkit.traces import TraceError, read_trace, write_trace
-from ast_toolkit.traces.mcap_io import _frame_payloads, read_metadata
+from ast_toolkit.traces import TraceError, read_metadata, read_trace, write_trace
 from ast_toolkit.traces.schema import FRAME_COLUMNS, FRAME_GROUPS, FrameMessage, message_class
+from ast_toolkit.traces.write import _frame_payloads
 
 ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()

@@ -52,7 +52,9 @@ class Trim:
     """A trimmed approach state.
 
     Attributes:
-        h_agl_ft, vc_kts, gamma_deg: the condition that was trimmed.
+        h_agl_ft: height above ground of the trimmed condition, ft.
+        vc_kts: calibrated airspeed of the trimmed condition, kt.
+        gamma_deg: flight-path angle of the trimmed condition, deg (negative = descent).
         alpha_deg: angle of attack, deg.
         theta_deg: pitch attitude, deg.
         elevator_deg: elevator deflection, deg (JSBSim sign: positive = trailing edge down).
@@ -104,7 +106,8 @@ class Aircraft:
     def trim(self, h_agl_ft: float, vc_kts: float, gamma_deg: float) -> Trim:
         """Trim the aircraft in straight flight on a glide path of ``gamma_deg`` (negative = descent).
 
-        See :func:`trim_approach`: the solve does not touch this aircraft's executive.
+        See :func:`trim_approach` (the arguments, in the same units): the solve does not touch this
+        aircraft's executive.
 
         Raises:
             TrimError: no trim within the surface and throttle limits.
@@ -161,7 +164,10 @@ def initialize(fdm: jsbsim.FGFDMExec, surfaces: _Surfaces, h_agl_ft: float, vc_k
     Args:
         fdm: the executive.
         surfaces: maps an elevator deflection (deg) to its cmd-norm (an :class:`Aircraft`).
-        h_agl_ft, vc_kts, gamma_deg, alpha_deg: height ft, airspeed kt, flight path deg, alpha deg.
+        h_agl_ft: height above ground, ft.
+        vc_kts: calibrated airspeed, kt.
+        gamma_deg: flight-path angle, deg (negative = descent).
+        alpha_deg: angle of attack, deg.
         elevator_deg: elevator deflection, deg (JSBSim sign).
         throttle: both engines' throttle, in [0, 1].
     """
@@ -214,11 +220,16 @@ def trim_cache_size() -> int:
 
 
 def trim_approach(config: AircraftConfig, h_agl_ft: float, vc_kts: float, gamma_deg: float) -> Trim:
-    """Trim ``config`` in straight flight at ``h_agl_ft`` (ft) and ``vc_kts`` (kt) on a glide path of
-    ``gamma_deg`` (deg, negative = descent), solved on a freshly created executive.
+    """Trim ``config`` in straight flight on a glide path, solved on a freshly created executive.
 
     The result depends on these arguments alone; it is cached (LRU, :data:`TRIM_CACHE_SIZE`
     conditions per process; a solve costs tens of ms). Failures are not cached.
+
+    Args:
+        config: the scenario's ``[aircraft]`` section.
+        h_agl_ft: height above ground, ft.
+        vc_kts: calibrated airspeed, kt.
+        gamma_deg: flight-path angle, deg (negative = descent).
 
     Raises:
         TrimError: no trim within the surface and throttle limits.

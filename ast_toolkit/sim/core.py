@@ -1,9 +1,11 @@
 """The one simulation core: aircraft + operator + two lanes + monitor + oracles, frame by frame.
 
 :class:`LandingSim` is stepped one 10 ms frame at a time with an adversary action; the gymnasium
-environment is a thin shell over it, and :func:`rollout` is the fast path campaigns use. No physics
-lives anywhere else; the lane law it runs is :mod:`ast_toolkit.lanes` (pure, so the attribution can
-re-run a lane offline).
+environment is a thin shell over it, and :func:`rollout` is the fast path campaigns use, on one
+simulator per scenario and process (:func:`get_sim`). No physics lives anywhere else; the lane law
+it runs is :mod:`ast_toolkit.lanes` (pure, so the attribution can re-run a lane offline), the
+oracles it runs on every frame's state are :mod:`ast_toolkit.sim.oracles`, and the checks the CLI
+runs on a scenario before anything flies are :mod:`ast_toolkit.sim.preflight`.
 
 Timing inside frame k (``t_k = k * frame_s``, ``dt`` = the MON delay chosen by the action):
 
@@ -38,12 +40,11 @@ Each :class:`LandingSim` owns its aircraft (its own JSBSim executive): simulator
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 import numpy as np
 
+import ast_toolkit.seeds as seeds
 from ast_toolkit.contract import (
-    AIRCRAFT_COLUMNS,
     COLUMNS,
     OBS_CLIP,
     OBS_DIM,
@@ -55,79 +56,18 @@ from ast_toolkit.contract import (
 )
 from ast_toolkit.lanes import Lane, Monitor
 from ast_toolkit.policies import Policy
-from ast_toolkit.scenario import OraclesConfig, Scenario
+from ast_toolkit.scenario import Scenario
 from ast_toolkit.sim import properties as P
-from ast_toolkit.sim.aircraft import Aircraft, TrimError, trim_approach
+from ast_toolkit.sim.aircraft import Aircraft, TrimError
 from ast_toolkit.sim.operator import Operator
+from ast_toolkit.sim.oracles import AircraftState, hard_landing, loss_of_control, state_fault, tail_strike
+
+# The pre-flight checks, importable from here as well as from their own module.
+from ast_toolkit.sim.preflight import approach_time_warning as approach_time_warning
+from ast_toolkit.sim.preflight import check_nominal_trim as check_nominal_trim
 
 RAD2DEG = 180.0 / math.pi
 M2FT = 1.0 / 0.3048
-
-
-class AircraftState(NamedTuple):
-    """The true aircraft state at one instant: the episode's aircraft columns, in their order
-    (:data:`~ast_toolkit.contract.AIRCRAFT_COLUMNS`). A tuple, so that a frame's row is
-    ``(*state, ...)``; the simulator reads it by name."""
-
-    t_s: float
-    h_agl_ft: float
-    ra_ft: float
-    hdot_fps: float
-    vc_kts: float
-    theta_deg: float
-    q_dps: float
-    alpha_deg: float
-    nz_g: float
-    main_wow: float
-    nose_wow: float
-    dist_ft: float
-    elevator_deg: float
-    throttle: float
-
-
-if AircraftState._fields != AIRCRAFT_COLUMNS:
-    raise AssertionError("AircraftState's fields must be AIRCRAFT_COLUMNS, in that order")
-
-
-# -- oracles: the state in, the evidence out (None: not fired) ------------------------------------
-
-
-def state_fault(s: AircraftState) -> str | None:
-    """Why the simulation cannot stand for state ``s``: ``nonfinite_state``, ``divergence`` (height
-    below -20 ft or pitch beyond 90 deg), or None."""
-    if not all(math.isfinite(v) for v in s):
-        return "nonfinite_state"
-    if s.h_agl_ft < -20.0 or abs(s.theta_deg) > 90.0:
-        return "divergence"
-    return None
-
-
-def hard_landing(sink_fps: float, o: OraclesConfig) -> dict | None:
-    """A main-gear contact at ``sink_fps`` (ft/s, down positive) above the hard-landing limit."""
-    if sink_fps > o.hard_landing_fps:
-        return {"sink_fps": sink_fps, "limit_fps": o.hard_landing_fps}
-    return None
-
-
-def tail_strike(s: AircraftState, o: OraclesConfig) -> dict | None:
-    """Main gears on the ground with the pitch above the tail-strike attitude."""
-    if s.main_wow > 0.5 and s.theta_deg > o.tail_strike_pitch_deg:
-        return {"theta_deg": s.theta_deg, "limit_deg": o.tail_strike_pitch_deg}
-    return None
-
-
-def loss_of_control(s: AircraftState, o: OraclesConfig) -> dict | None:
-    """Airborne with the pitch, the load factor or the angle of attack out of its envelope (the
-    first of them out, in that order)."""
-    if s.main_wow > 0.5:
-        return None
-    if not o.pitch_min_deg <= s.theta_deg <= o.pitch_max_deg:
-        return {"theta_deg": s.theta_deg, "limits_deg": [o.pitch_min_deg, o.pitch_max_deg]}
-    if not o.nz_min_g <= s.nz_g <= o.nz_max_g:
-        return {"nz_g": s.nz_g, "limits_g": [o.nz_min_g, o.nz_max_g]}
-    if s.alpha_deg > o.alpha_max_deg:
-        return {"alpha_deg": s.alpha_deg, "limit_deg": o.alpha_max_deg}
-    return None
 
 
 class LandingSim:
@@ -468,6 +408,8 @@ class LandingSim:
         )
 
 
+# -- the fast path: one simulator per scenario and process, and rollout ---------------------------
+
 _SIMS: dict[str, LandingSim] = {}
 
 
@@ -488,7 +430,7 @@ def rollout(policy: Policy, scenario: Scenario, seed: int) -> Episode:
     """
     sim = get_sim(scenario)
     obs = sim.reset(seed)
-    policy.reset(np.random.default_rng([seed, 1]))
+    policy.reset(np.random.default_rng([seed, seeds.POLICY]))  # the seed streams: ast_toolkit.seeds
     if sim.done:  # the start could not be trimmed: an invalid episode of no frame
         return sim.episode()
     act = policy.act
@@ -497,78 +439,3 @@ def rollout(policy: Policy, scenario: Scenario, seed: int) -> Episode:
         obs, _, terminated, truncated = step(act(obs))
         if terminated or truncated:
             return sim.episode()
-
-
-# -- pre-flight checks (the CLI runs them before anything flies) ----------------------------------
-
-KT2FPS = 1852.0 / 3600.0 * M2FT
-
-
-def check_nominal_trim(scenario: Scenario) -> None:
-    """Trim the scenario's nominal (undispersed) start.
-
-    Raises:
-        TrimError: it cannot be trimmed; the message names the scenario keys that set the start
-            and, when the speed is too low, the lowest speed that trims with this fuel.
-    """
-    ac = scenario.aircraft
-    try:
-        trim_approach(ac, ac.h_agl_ft, ac.vc_kts, -ac.glide_path_deg)
-        return
-    except TrimError as err:
-        failure = str(err)
-    keys = (f"aircraft.vc_kts = {ac.vc_kts:g}, aircraft.glide_path_deg = {ac.glide_path_deg:g}, "
-            f"aircraft.fuel_per_tank_lbs = {ac.fuel_per_tank_lbs:g}, aircraft.h_agl_ft = {ac.h_agl_ft:g}")
-    lowest = _lowest_trimmable_vc_kts(scenario)
-    if lowest is not None and lowest > ac.vc_kts:
-        hint = (f"the lowest speed that trims with this fuel and glide path is about {lowest:.0f} kt: raise "
-                "aircraft.vc_kts or lower aircraft.fuel_per_tank_lbs")
-    else:
-        hint = "see the README's trim envelope"
-    raise TrimError(f"the nominal approach cannot be trimmed with {keys}; {hint} ({failure})")
-
-
-def _lowest_trimmable_vc_kts(scenario: Scenario, tol_kts: float = 0.25) -> float | None:
-    """The lowest airspeed (kt) that trims the scenario's start, by bisection up to the schema's
-    maximum (None if that does not trim either)."""
-    ac = scenario.aircraft
-    hi = min(float(m.le) for m in type(ac).model_fields["vc_kts"].metadata if getattr(m, "le", None) is not None)
-
-    def trims(vc_kts: float) -> bool:
-        try:
-            trim_approach(ac, ac.h_agl_ft, vc_kts, -ac.glide_path_deg)
-        except TrimError:
-            return False
-        return True
-
-    lo = ac.vc_kts
-    if lo >= hi or not trims(hi):
-        return None
-    while hi - lo > tol_kts:
-        mid = 0.5 * (lo + hi)
-        if trims(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi
-
-
-def approach_time_s(scenario: Scenario) -> float:
-    """Estimated time from the start to touchdown on the glide path, s: height over the sink rate
-    ``vc sin(glide path)`` (airspeed taken as true airspeed, calm air)."""
-    ac = scenario.aircraft
-    return ac.h_agl_ft / (ac.vc_kts * KT2FPS * math.sin(math.radians(ac.glide_path_deg)))
-
-
-def approach_time_warning(scenario: Scenario) -> str | None:
-    """A warning when the nominal approach cannot touch down and roll out within
-    ``episode.max_time_s`` (every episode would end on the time limit), else None."""
-    need_s = approach_time_s(scenario)
-    ep = scenario.episode
-    if need_s + ep.rollout_s <= ep.max_time_s:
-        return None
-    ac = scenario.aircraft
-    return (f"the nominal approach needs about {need_s:.0f} s to touch down (aircraft.h_agl_ft = {ac.h_agl_ft:g} "
-            f"at aircraft.vc_kts = {ac.vc_kts:g} on aircraft.glide_path_deg = {ac.glide_path_deg:g}) plus "
-            f"episode.rollout_s = {ep.rollout_s:g} s of roll-out, more than episode.max_time_s = "
-            f"{ep.max_time_s:g} s: episodes will end on the time limit before the landing completes")

@@ -2,7 +2,7 @@
 
 JSBSim's shipped A320 has no ground spoilers and its main struts rebound with the same damping they
 compress with, so in landing configuration (where lift is about the weight at touchdown) every
-touchdown, even at 2 ft/s, hopped off the runway again: a bounce on every nominal landing. A real
+touchdown, even at 2 ft/s, hops off the runway again: a bounce on every nominal landing. A real
 A320 lands on oleo struts whose rebound is damped several times harder than their compression, and
 dumps its lift with ground spoilers at touchdown. This module derives, at run time and from the
 installed package's file (nothing of JSBSim's is copied into this project), a model with:

@@ -17,9 +17,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ast_toolkit.contract import COLUMNS, Episode, Event
+from ast_toolkit.fileio import json_default
 from ast_toolkit.policies import PolicySpecError, policy_from_spec
 from ast_toolkit.sim.core import rollout
-from ast_toolkit.traces.mcap_io import Trace, TraceError, json_default
+from ast_toolkit.traces import Trace, TraceError
 
 
 @dataclass(frozen=True)

@@ -16,12 +16,12 @@ a new column joins its group's message by itself.
   (0 FLIGHT, 1 FLARE, 2 GROUND), integrator and order (``LANE_FIELDS``);
 * ``monitor``: ``MonitorState``, d, the monitor's count and tripped flag (``MONITOR_COLUMNS``).
 
-One message per frame rather than one per group and frame (format 1 had five channels,
+One message per frame rather than one per group and frame (format 1 has five channels,
 ``/aircraft``, ``/adversary``, ``/lane/com``, ``/lane/mon``, ``/monitor``): the pure-Python MCAP
-writer's cost is per message (about 5 us), and five times fewer messages, with the ``Frame`` reused
-from frame to frame (:func:`ast_toolkit.traces.mcap_io._frame_payloads`), make writing a trace
-about 4x faster. Foxglove and Rerun both decode the nested message (Rerun: one struct column,
-a struct per group).
+writer's cost is per message, so five times fewer messages, with the ``Frame`` reused from frame to
+frame (:func:`ast_toolkit.traces.write._frame_payloads`), make writing a trace several times faster
+(the reference data ``reports/benchmarks/traces/`` has the times). Foxglove and Rerun both decode
+the nested message (Rerun: one struct column, a struct per group).
 
 ``/events``: ``Event``, one per episode event: simulated time, kind, evidence as JSON. Viewers also
 get the events as ``foxglove.Log`` on ``/log`` (Foxglove's Log panel; Rerun turns that schema into a

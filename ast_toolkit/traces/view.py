@@ -1,8 +1,8 @@
 """Review traces in Rerun: one recording per trace, logged column-wise, with a blueprint.
 
 Everything is logged with :func:`rerun.RecordingStream.send_columns` on one ``sim_time`` timeline
-(a duration, simulated seconds from the episode start); logging frame by frame was measured about
-180x slower. The blueprint (:func:`trace_blueprint`) shows:
+(a duration, simulated seconds from the episode start); logging frame by frame is two orders of
+magnitude slower. The blueprint (:func:`trace_blueprint`) shows:
 
 * δq_COM and δq_MON, the lanes' elevator orders (deg), in one plot;
 * both lanes' integrators (deg), in one plot;
@@ -42,7 +42,8 @@ import rerun.blueprint as rrb
 
 from ast_toolkit.contract import ORACLES, REQUIREMENT_EVENT, Mode
 from ast_toolkit.fileio import atomic_path
-from ast_toolkit.traces.mcap_io import Trace, TraceError, event_text, read_metadata
+from ast_toolkit.traces.container import read_metadata
+from ast_toolkit.traces.record import Trace, TraceError, event_text
 
 APPLICATION_ID = "ast_toolkit"
 TIMELINE = "sim_time"
