@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from ast_toolkit.campaign import Campaign
+from ast_toolkit.contract import Episode
 from ast_toolkit.evaluation.local import SerialEvaluator
 from ast_toolkit.policies import NOMINAL, ConstantPolicy
 from ast_toolkit.runfolder import EpisodeRow, read_episodes
@@ -31,9 +32,30 @@ def scenario() -> Scenario:
     return load_scenario(DEFAULT_SCENARIO)
 
 
+#: A short approach (200 ft, about 15 s to touchdown): the scenario of the quick campaign tests.
+SHORT = {"name": "short", "aircraft": {"h_agl_ft": 200.0}}
+
+
 @pytest.fixture(scope="session")
 def nominal(scenario):
     return rollout(NOMINAL, scenario, 0)
+
+
+@pytest.fixture(scope="session")
+def scripted(scenario) -> Callable[[str, int], Episode]:
+    """``scripted(kind, seed=0)``: the episode of the scripted attack ``kind`` (``bangbang``,
+    ``integrator``, ``bounce``, ...) on the default scenario, flown once per session. Episodes are
+    data: a test that needs to change one copies it first."""
+    from ast_toolkit.policies.attacks import ATTACKS
+
+    cache: dict[tuple[str, int], Episode] = {}
+
+    def episode(kind: str, seed: int = 0) -> Episode:
+        if (kind, seed) not in cache:
+            cache[(kind, seed)] = rollout(ATTACKS[kind](), scenario, seed)
+        return cache[(kind, seed)]
+
+    return episode
 
 
 @pytest.fixture(scope="session")

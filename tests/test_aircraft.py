@@ -101,7 +101,7 @@ def test_halving_the_integration_step_changes_touchdown_by_less_than_5_percent(s
     assert nominal.bounces == fine.bounces == 0
 
 
-# The default trim, as committed before trims were solved on their own executive (issue 14 item 1):
+# The default trim, as committed before trims were solved on their own executive:
 # solving on a fresh executive gives these bits.
 DEFAULT_TRIM = (3.878819941539658, -13.51706863135041, 0.44819579280711125)
 
@@ -151,7 +151,7 @@ def test_too_slow_an_approach_does_not_trim_and_the_envelope_edge_does(scenario)
     trim_approach(heavy, 1000.0, 147.0, -3.0)
 
 
-# -- scenarios that cannot trim (issue 14 item 12) -----------------------------------------------
+# -- scenarios that cannot trim -----------------------------------------------
 
 def test_a_dispersed_start_that_cannot_trim_is_an_invalid_episode_not_an_exception(scenario):
     # 134 kt trims; seed 8 draws 125.3 kt, below the envelope: that episode is invalid, no frame.

@@ -31,7 +31,7 @@ from ast_toolkit.measures.mechanism import (
     decide,
     row_failed,
 )
-from ast_toolkit.policies.attacks import BangBang, Bounce, Constant, Integrator
+from ast_toolkit.policies.attacks import BangBang, Bounce, Constant
 from ast_toolkit.runfolder import EpisodeRow, read_episodes
 from ast_toolkit.scenario import Scenario
 from ast_toolkit.sim.core import rollout
@@ -50,12 +50,12 @@ def _by_key(a):
 
 @pytest.mark.parametrize(
     ("policy", "mechanism", "causes"),
-    [(BangBang(), HIGH_FREQUENCY, {"sample:u"}), (Integrator(), INTEGRATOR, {"state:integrator"}),
-     (Bounce(), BOUNCE, {"sample:wow", "modes"})],
+    [("bangbang", HIGH_FREQUENCY, {"sample:u"}), ("integrator", INTEGRATOR, {"state:integrator"}),
+     ("bounce", BOUNCE, {"sample:wow", "modes"})],
     ids=["bangbang", "integrator", "bounce"],
 )
-def test_each_scripted_mechanism_is_attributed_to_its_cause(scenario, policy, mechanism, causes):
-    ep = rollout(policy, scenario, 0)
+def test_each_scripted_mechanism_is_attributed_to_its_cause(scenario, scripted, policy, mechanism, causes):
+    ep = scripted(policy)
     a = attribute(ep.__getitem__, _trip(ep), scenario)
     assert a.mechanism == mechanism and a.cause in causes, a
     top = a.causes[0]
@@ -110,8 +110,8 @@ def test_a_planted_lane_difference_ranks_first(scenario, mon, policy):
         assert decide(trip_facts(ep.__getitem__, t, sc), sc) == HIGH_FREQUENCY
 
 
-def test_the_replay_check_refuses_a_tampered_column_or_another_scenario(scenario):
-    ep = rollout(Integrator(), scenario, 0)
+def test_the_replay_check_refuses_a_tampered_column_or_another_scenario(scenario, scripted):
+    ep = scripted("integrator")
     t = _trip(ep)
     k = 200
 

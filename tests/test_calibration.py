@@ -1,9 +1,9 @@
-"""The defaults must make search worth doing (DESIGN section 2, issue 2 item 9)."""
+"""The defaults must make search worth doing."""
 
 import numpy as np
 import pytest
 
-from ast_toolkit.policies.attacks import BangBang, Bounce, Integrator, Noise
+from ast_toolkit.policies.attacks import BangBang, Integrator, Noise
 from ast_toolkit.sim.core import rollout
 
 
@@ -64,8 +64,8 @@ def test_sawtooth_with_phased_delay_trips_through_integrator_drift(scenario):
     assert trip.time_s > 1.0
 
 
-def test_bounce_on_a_contact_as_long_as_the_debounce_trips_through_a_mode_mismatch(scenario):
-    ep = rollout(Bounce(), scenario, 0)
+def test_bounce_on_a_contact_as_long_as_the_debounce_trips_through_a_mode_mismatch(scenario, scripted):
+    ep = scripted("bounce")
     trip = ep.oracles["monitor_trip"]
     assert trip is not None
     assert ep.bounces >= 1 and ep.oracles["bounce"] is not None
@@ -88,13 +88,13 @@ def test_bounce_on_a_contact_as_long_as_the_debounce_trips_through_a_mode_mismat
     assert trip.evidence["integrator_gap_deg"] > 0.6 * trip.evidence["d_deg"]
 
 
-def test_ground_spoilers_wait_for_the_main_gears_to_stay_down(scenario, nominal):
+def test_ground_spoilers_wait_for_the_main_gears_to_stay_down(scenario, nominal, scripted):
     td = nominal.touchdown["time_s"]
     spoilers = [e for e in nominal.events if e.kind == "ground_spoilers"]
     assert len(spoilers) == 1
     assert abs(spoilers[0].time_s - td - scenario.aircraft.ground_spoiler_delay_s) < 0.011
     # A bounce that leaves the ground before the delay keeps the spoilers in.
-    ep = rollout(Bounce(), scenario, 0)
+    ep = scripted("bounce")
     first = [e for e in ep.events if e.kind == "ground_spoilers"]
     assert not first or first[0].time_s > ep.oracles["bounce"].time_s
 

@@ -53,7 +53,7 @@ def _one_line_error(result, needle):
     assert len(first) == 1 and first[0].startswith("error: ") and needle in first[0], result.output
 
 
-# -- resume trusts nothing it cannot check (issue 14, items 7 and 13) -----------------------------
+# -- resume trusts nothing it cannot check -----------------------------
 
 
 @pytest.mark.parametrize(("section", "key", "value", "needle"), [
@@ -159,7 +159,7 @@ def test_a_run_stopped_in_its_first_generation_restarts_cleanly(tmp_path, one_ge
         assert not list(cut.glob(".*.tmp")) and not list((cut / "traces").glob(".*.tmp"))
 
 
-# -- invalid is never a finding (issue 14, item 9) -------------------------------------------------
+# -- invalid is never a finding -------------------------------------------------
 
 
 class FaultingEvaluator(SerialEvaluator):
@@ -246,7 +246,7 @@ def test_compare_stops_with_exit_3_when_a_campaign_is_mostly_invalid(tmp_path, m
     assert "commonest reason: divergence" in result.output and "Traceback" not in result.output
 
 
-# -- the disk (issue 14, item 16) -------------------------------------------------------------------
+# -- the disk -------------------------------------------------------------------
 
 
 def test_the_checkpoint_stays_small_and_resume_cuts_the_history_back(tmp_path):
@@ -299,7 +299,7 @@ def test_run_files_and_traces_have_the_same_mode(one_generation):
     assert len(set(modes.values())) == 1, modes
 
 
-# -- progress (issue 15, item 6) ---------------------------------------------------------------------
+# -- progress ---------------------------------------------------------------------
 
 
 @pytest.mark.parametrize("backend", ["serial", "process"])

@@ -1,4 +1,4 @@
-"""An episode is a function of (scenario, policy, seed) alone (issue 14 items 1 and 2).
+"""An episode is a function of (scenario, policy, seed) alone.
 
 Whatever flew before it in the process, on whichever backend, and whatever other simulator shares
 the process: with dispersion on (so every episode trims its own start), the same bits.

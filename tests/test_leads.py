@@ -1,4 +1,4 @@
-"""LEADS: the successor representation against its closed form, the novelty as the talk writes it,
+"""LEADS: the successor representation against its closed form, the novelty as the paper writes it,
 the skills on the real environment, checkpoints, and a campaign with a trace per skill."""
 
 import itertools
@@ -53,7 +53,7 @@ EYE_S, EYE_A = torch.eye(N_STATES), torch.eye(N_ACTIONS)
 
 
 class TabularSuccessor(nn.Module):
-    """m(s1, a, s2, z) as a table (S, A, S, K): the talk's linear parameterisation on one-hot states."""
+    """m(s1, a, s2, z) as a table (S, A, S, K): the paper's linear parameterisation on one-hot states."""
 
     def __init__(self, skills: int):
         super().__init__()
@@ -64,7 +64,7 @@ class TabularSuccessor(nn.Module):
 
 
 def closed_form(z: int, shift: int = 1, horizon: int = 400) -> np.ndarray:
-    """(1 - gamma) sum_t gamma^t (P^pi)^(t + shift), the talk's M^pi for shift = 1."""
+    """(1 - gamma) sum_t gamma^t (P^pi)^(t + shift), the paper's M^pi for shift = 1."""
     p_pi = np.einsum("sa,ast->st", POLICIES[z], CHAIN)
     return (1 - GAMMA) * sum(GAMMA**t * np.linalg.matrix_power(p_pi, t + shift) for t in range(horizon))
 

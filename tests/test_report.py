@@ -473,7 +473,7 @@ def test_a_trip_inside_an_invalid_episode_is_not_counted(run_dirs, tmp_path):
         rows = list(csv.DictReader(f))
     header = list(rows[0])
     before = json.loads((build_report([run], tmp_path / "before").parent / "data" / "overview.json").read_text())[0]
-    # An episode that faulted after a trip: it must count as invalid only (issue 14, item 9).
+    # An episode that faulted after a trip: it must count as invalid only.
     target = next(r for r in rows if not r["monitor_trip_s"])
     target.update(valid="0", monitor_trip_s="12.5", sim_fault_s="12.6", max_d_deg="99.0",
                   invalid_reason="divergence", invalid_frame="1260")

@@ -62,8 +62,8 @@ def _rerun_cli() -> str:
 
 
 @pytest.fixture(scope="module")
-def integrator(scenario):
-    return rollout(Integrator(), scenario, 0)
+def integrator(scripted):
+    return scripted("integrator")
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,7 @@
 """CMA-ME: covariance matrix adaptation MAP-Elites, through pyribs.
 
 Source: Fontaine et al. (2020), *Covariance Matrix Adaptation for the Rapid Illumination of
-Behavior Space*; a baseline of the thesis talk. ``emitters`` improvement-ranking CMA-ES emitters
+Behavior Space*; a baseline of the COM/MON study (Le Tolguenec et al., "Exploration-Driven Reinforcement Learning for Avionic System Fault Detection", ISSTA 2024). ``emitters`` improvement-ranking CMA-ES emitters
 (``ribs.emitters.EvolutionStrategyEmitter``, ranker ``2imp``, restarting when they stop
 improving the archive) fill the behaviour grid of :mod:`ast_toolkit.agents._ribs`.
 

@@ -1,6 +1,6 @@
 """Curiosity-ES: an evolution strategy whose fitness mixes the attack with curiosity.
 
-Source: the thesis talk (Curiosity-ES; its defaults from the authors' published code), on the
+Source: Le Tolguenec et al., "Curiosity Creates Diversity in Policy Search", ACM TELO 2023 (its defaults from the authors' published code), on the
 ES of :mod:`ast_toolkit.agents.es` and the Intrinsic Curiosity Module of Pathak et al. (2017),
 *Curiosity-driven Exploration by Self-supervised Prediction*. The update uses::
 
@@ -17,7 +17,7 @@ loss = beta * |f(phi(s), a) - phi(s')|^2 / 2 + (1 - beta) * |g(phi(s), phi(s')) 
 every generation (Adam) on the transitions the population produced, one transition every
 ``stride`` frames. The intrinsic reward of a transition is its forward-model error
 |f(phi(s), a) - phi(s')|^2 / 2, and an episode's curiosity return f^i is the mean over its
-transitions (``curiosity_return``; the talk's sum is the other choice), computed with the model as
+transitions (``curiosity_return``; the paper's sum is the other choice), computed with the model as
 it was *before* this generation's training (what was new to it). With phi = 1 the agent is the
 plain ES, candidate for candidate. ``curiosity/corr_extrinsic`` logs the population's correlation
 of f^i with f^e: whether curiosity pulls the ES towards the attack or away from it.
@@ -151,7 +151,7 @@ class CuriosityESConfig(ESConfig):
     stride: int = Field(10, ge=1, le=1000)
     """one transition every stride frames (10 = one per 0.1 s)"""
     curiosity_return: Literal["mean", "sum"] = "mean"
-    """f^i of an episode: the mean of its transitions' curiosity, or their sum (the talk's). The
+    """f^i of an episode: the mean of its transitions' curiosity, or their sum (the paper's). The
     sum grows with the episode's length, and a trip ends an episode (monitor.on_trip = "stop"), so
     with "sum" the curiosity term pays the ES to *avoid* tripping; "mean" does not."""
     intrinsic: Literal["icm", "rnd", "descriptor"] = "icm"

@@ -1,7 +1,7 @@
 """A plain evolution strategy with mirrored sampling and population-normalised fitness.
 
 Source: Salimans et al. (2017), *Evolution Strategies as a Scalable Alternative to Reinforcement
-Learning*; the base of Curiosity-ES (the thesis talk). Each generation samples n/2 directions
+Learning*; the base of Curiosity-ES (Le Tolguenec et al., "Curiosity Creates Diversity in Policy Search", ACM TELO 2023). Each generation samples n/2 directions
 epsilon_i ~ N(0, I), rolls out theta +- sigma epsilon_i, normalises the fitness across the
 population (z-scores, :func:`zscore`) and steps::
 

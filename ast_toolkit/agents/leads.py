@@ -1,7 +1,7 @@
 """LEADS, "Learning Diverse Skills through Successor States", on SAC: a set of different attacks.
 
-Source: the thesis talk (Le Tolguenec et al., *Exploration by Learning Diverse Skills through
-Successor State Measures*, NeurIPS 2024; its appendix on successor states: the forward-Bellman
+Source: Le Tolguenec et al., "Exploration by Learning Diverse Skills through Successor State
+Measures", NeurIPS 2024 (its appendix on successor states: the forward-Bellman
 operator and the squared-norm loss, after Blier et al. 2021). A certification engineer wants not
 one failure but several different ones: LEADS learns one policy pi(a | s, z) for K skills z whose
 state distributions differ, each a distinct way to attack the lanes. Read top to bottom:
@@ -13,7 +13,7 @@ state distributions differ, each a distinct way to attack the lanes. Read top to
   campaign keeps and traces each skill's best episode.
 * **The successor representation** m(s1, a, s2, z) ~ p(s2 | s1, a, pi, z) / p(s2), the discounted
   occupancy of s2 starting from (s1, a) under skill z over the marginal p of the stored states
-  (the talk's "linear parameterisation" m = f rho, here f = m). One SR step is ``sr_step_frames``
+  (the paper's "linear parameterisation" m = f rho, here f = m). One SR step is ``sr_step_frames``
   frames: an episode is thousands of 10 ms frames, and 1 s steps with sr_gamma = 0.95 let the SR
   of the start state reach a good part of the approach. It is the fixed point of the
   forward-Bellman operator
@@ -35,20 +35,20 @@ state distributions differ, each a distinct way to attack the lanes. Read top to
 
       r_mi(s, a, z) = log( m(s, a, s_z, z) / (1 + sum_z' m(s, a, s_z, z')) )
 
-  plus the **novelty** of the reached state s' (the talk's eq. 1, :meth:`Leads.novelty`)::
+  plus the **novelty** of the reached state s' (the paper's eq. 1, :meth:`Leads.novelty`)::
 
       u_t(s, z) = log( m_t(s0, s, z) / sum_{k<t} sum_z' m_k(s0, s, z') )                 explore under-visited areas
                 + sum_{z' != z} log( m_t(s_z^{t-1}, s, z) / m_t(s_z'^{t-1}, s, z') )      repulsion between skills
                 + sum_{z' != z} log( m_t(s0, s, z) / m_t(s0, s, z') )
 
-  (z' is free in the talk's last term; read it inside the sum). s0 is the start state (the first
+  (z' is free in the paper's last term; read it inside the sum). s0 is the start state (the first
   observation of the generation's episodes), m(s1, ., s, z) takes the skill's mean action at s1,
-  m_k is the SR of generation k (the last ``novelty_history`` of them are kept; the talk sums over
+  m_k is the SR of generation k (the last ``novelty_history`` of them are kept; the paper sums over
   all earlier epochs), and s_z^t = argmax of u_t(., z) over the states skill z visited in
   generation t is its target. The SAC updates see
   r = r_attack + lambda_leads * clip(r_mi + u_t(s', z), +-leads_clamp), r_attack = d (deg).
   In r_mi the other skills' SRs are read at skill z's states, where they have no data of their
-  own (the talk learns them off-policy, from one-step transitions).
+  own (the paper learns them off-policy, from one-step transitions).
 * **Symmetry breaking.** Every LEADS term compares the skills; skills that start as the same
   policy give them nothing to compare. The actor's first-layer weights on the skill inputs start
   ``skill_init_scale`` times larger than torch's default, so the skills start apart, and the
@@ -510,7 +510,7 @@ class Leads(SAC):
         starts = [r.observations[0] for r in results if r.valid and r.observations is not None and len(r.observations)]
         self.start = np.mean(starts, axis=0).astype(np.float32)
         if self.sr_trained:
-            # The SR of the last generation joins the past (the talk's m_k, k < t), with its policy's anchor.
+            # The SR of the last generation joins the past (the paper's m_k, k < t), with its policy's anchor.
             past_anchor = self._anchor(np.repeat(self.start[None], k, 0))
             self.history.append((copy.deepcopy(self.sr.model.psi), past_anchor))
             del self.history[: -c.novelty_history]

@@ -1,7 +1,7 @@
 """MAP-Elites with Gaussian mutation, through pyribs.
 
 Source: Mouret and Clune (2015), *Illuminating search spaces by mapping elites*; a baseline of
-the thesis talk. The archive keeps the best candidate of each behaviour cell
+the COM/MON study (Le Tolguenec et al., "Exploration-Driven Reinforcement Learning for Avionic System Fault Detection", ISSTA 2024). The archive keeps the best candidate of each behaviour cell
 (:mod:`ast_toolkit.agents._ribs`); a ``ribs.emitters.GaussianEmitter`` mutates elites drawn from
 it (from the origin while it is empty) with standard deviation ``sigma``.
 

@@ -1,7 +1,8 @@
 """NS-ES: an evolution strategy that climbs novelty instead of fitness.
 
 Source: Conti et al. (2018), *Improving Exploration in Evolution Strategies for Deep Reinforcement
-Learning via a Population of Novelty-Seeking Agents*; a baseline of the thesis talk. The novelty
+Learning via a Population of Novelty-Seeking Agents*; a baseline of the COM/MON study
+(Le Tolguenec et al., "Exploration-Driven Reinforcement Learning for Avionic System Fault Detection", ISSTA 2024). The novelty
 of a candidate is the mean distance from its behaviour descriptor (:mod:`ast_toolkit.measures.behaviour`)
 to its ``k`` nearest neighbours in an archive of the descriptors seen in earlier generations; the
 ES update of :mod:`ast_toolkit.agents.es` uses z(novelty) as its fitness. After each generation

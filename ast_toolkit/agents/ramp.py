@@ -1,6 +1,6 @@
 """RAMP, "Run Away From Your Past", on SAC, and the unified attack + exploration - imitation reward.
 
-Source: the thesis talk (Le Tolguenec et al., *Exploration by Running Away from the Past*; the
+Source: Le Tolguenec et al., "Exploration by Running Away from the Past" (manuscript; the
 defaults from the authors' published code: beta = 1/32, logit clamp 5, classifier MLP 256-256,
 learning rate 1e-4, batch 256). The attackers are :class:`~ast_toolkit.agents.sac.SAC` with another
 reward of a minibatch (s, a, r_attack, s'):

@@ -2,7 +2,8 @@
 
 Each is a :class:`~ast_toolkit.policies.base.Policy` over the action (u, delay) in [-1, 1]^2, where
 ``delay = -1`` is no MON delay and ``+1`` is the scenario's ``fcc.max_delay_s``. Three of them
-exercise the weaknesses of DESIGN section 1 on purpose:
+exercise the three weaknesses the COM/MON study found (Le Tolguenec et al., "Exploration-Driven
+Reinforcement Learning for Avionic System Fault Detection", ISSTA 2024) on purpose:
 
 * ``bangbang`` near the lane rate with the largest delay: the lanes sample a fast-changing command
   at different instants and the proportional path amplifies the gap (high-frequency input);

@@ -86,7 +86,7 @@ def test_monitor_trips_after_n_consecutive_frames_and_latches(n):
     assert m.tripped and m.trip_frame == 2 * n - 1
 
 
-# -- every frame is `substeps` integration steps (issue 14 item 3) ---------------------------------
+# -- every frame is `substeps` integration steps ---------------------------------
 
 def _sim_time_after_one_frame(scenario, delay_s: float) -> float:
     from ast_toolkit.sim.core import LandingSim
@@ -107,7 +107,7 @@ def test_a_frame_integrates_substeps_steps_whatever_the_delay(scenario, delay_s)
     assert round(steps, 6) == scenario.substeps == 10
 
 
-# -- the flare bias through GROUND -> FLARE (issue 14 item 5) --------------------------------------
+# -- the flare bias through GROUND -> FLARE --------------------------------------
 
 def test_the_flare_bias_is_continuous_when_a_bounce_brings_the_lane_back_to_flare():
     lane = _lane(ground_debounce_frames=3, air_debounce_frames=2, flare_bias_deg=2.0, flare_bias_ramp_s=1.0)
@@ -134,7 +134,7 @@ def test_the_flare_bias_is_continuous_when_a_bounce_brings_the_lane_back_to_flar
         assert lane.bias_deg - previous == pytest.approx(ramp_step, abs=1e-12)
 
 
-# -- signals of time follow the scenario's frame (issue 14 item 4) ---------------------------------
+# -- signals of time follow the scenario's frame ---------------------------------
 
 def _spectrum_peak_hz(policy, frame_s: float, frames: int = 1000) -> float:
     policy.reset(np.random.default_rng(0))
@@ -201,7 +201,7 @@ def test_specs_saved_without_a_frame_are_the_10_ms_frame_and_old_tones_keep_thei
     assert made.f_hz == pytest.approx(45.0) and policy_from_spec(made.spec()).f_hz == made.f_hz
 
 
-# -- actions the simulator refuses (issue 14 item 9) -----------------------------------------------
+# -- actions the simulator refuses -----------------------------------------------
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_a_non_finite_action_ends_the_episode_invalid_at_its_frame(scenario, bad):
