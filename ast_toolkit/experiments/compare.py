@@ -122,7 +122,8 @@ def median_ci(values: list[float | Censored], level: float = CONFIDENCE
 
 def run_findings(run_dir: Path) -> list[Finding]:
     """The Findings of a run folder's failing episodes, in table order (see ``mechanisms`` in the
-    module docstring for where each name comes from)."""
+    module docstring for where each name comes from); a trace that cannot be read names nothing."""
+    from ast_toolkit.analysis.rundata import name_failures
     from ast_toolkit.traces import TraceError, read_trace
 
     try:
@@ -130,27 +131,15 @@ def run_findings(run_dir: Path) -> list[Finding]:
     except ScenarioError:
         return []
 
-    def from_trace(row: dict[str, str]) -> Finding | None:
-        if not row.get("trace"):
-            return None
+    def from_trace(rel: str) -> Finding | None:
         try:
-            tr = read_trace(run_dir / row["trace"])
+            tr = read_trace(run_dir / rel)
         except TraceError:
             return None
         return classify(tr.__getitem__, tr.events, scenario)
 
-    found = []
-    for row in read_episodes(run_dir)[0]:
-        try:
-            f = classify_row(row, scenario)
-        except MissingFacts:  # a run folder from before the trip facts: the trace, if there is one
-            f = from_trace(row)
-        else:
-            if f is not None and f.oracle == "monitor_trip" and f.cause is None and not row.get("causes"):
-                f = from_trace(row) or f  # named by the rules in a table from before the attribution
-        if f is not None:
-            found.append(f)
-    return found
+    named = name_failures(read_episodes(run_dir)[0], scenario, from_trace)
+    return [n.finding for n in named if n.finding is not None]
 
 
 def run_mechanisms(run_dir: Path) -> set[str]:
