@@ -74,6 +74,7 @@ sys.stdout.write(hashlib.sha256(ep.data.tobytes()).hexdigest())
 """
 
 
+@pytest.mark.slow
 def test_episode_k_in_a_worker_equals_the_same_episode_in_a_fresh_process(scenario, tmp_path):
     import hashlib
 

@@ -30,6 +30,7 @@ def test_nominal_inputs_with_the_largest_delay_do_not_trip(nominal_max_delay, sc
     assert ep.max_d_deg > 0.0  # the delay is felt, just not enough
 
 
+@pytest.mark.slow
 def test_uniform_random_actions_rarely_trip(scenario):
     eps = [rollout(Noise(), scenario, seed) for seed in range(50)]
     trips = sum(e.oracles["monitor_trip"] is not None for e in eps)

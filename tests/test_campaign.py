@@ -50,6 +50,7 @@ def test_sustained_d_is_the_monitor_robustness():
     assert sustained_d(d[:2], 3) == 0.0
 
 
+@pytest.mark.slow
 def test_a_campaign_on_the_default_scenario_writes_its_run_folder(tmp_path):
     out = tmp_path / "run"
     result = runner.invoke(app, ["run", str(DEFAULT_SCENARIO), "--agent", "random", "--budget", "4",
@@ -72,6 +73,7 @@ def test_a_campaign_on_the_default_scenario_writes_its_run_folder(tmp_path):
     assert not list(out.glob(".*.tmp"))  # nothing half-written left behind
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_the_worker_count(tmp_path):
     sc = _short(episodes=12)
     Campaign.start(sc, tmp_path / "serial", SerialEvaluator(sc)).run()
@@ -112,6 +114,7 @@ class KillingEvaluator(ProcessEvaluator):
         return super().map(tasks, on_done, start)
 
 
+@pytest.mark.slow
 def test_a_worker_that_dies_is_replaced_and_only_its_task_is_flown_again():
     sc = _short()
     tasks = [Task(i, i, Noise().spec()) for i in range(8)]
@@ -132,6 +135,7 @@ def test_a_worker_that_dies_is_replaced_and_only_its_task_is_flown_again():
         assert np.array_equal(a.episode.data, b.episode.data)
 
 
+@pytest.mark.slow
 def test_two_worker_deaths_in_one_generation_change_nothing_in_the_run_folder(tmp_path):
     sc = _short(episodes=12)
     Campaign.start(sc, tmp_path / "calm", SerialEvaluator(sc)).run()
@@ -145,6 +149,7 @@ def test_two_worker_deaths_in_one_generation_change_nothing_in_the_run_folder(tm
         assert (tmp_path / "hit" / name).read_text() == (tmp_path / "calm" / name).read_text(), name
 
 
+@pytest.mark.slow
 def test_a_task_that_kills_its_worker_every_time_is_invalid_and_the_campaign_warns(tmp_path, monkeypatch):
     import ast_toolkit.evaluation.local as evaluate
 
@@ -218,6 +223,7 @@ def _resume_matches(cut, full):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGKILL])
+@pytest.mark.slow
 def test_an_interrupted_campaign_resumes_to_the_uninterrupted_result(tmp_path, sig, short30):
     scenario, full = short30
     cut, log = tmp_path / "cut", tmp_path / "cut.log"
@@ -253,6 +259,7 @@ def _gone(pid):
         return True
 
 
+@pytest.mark.slow
 def test_a_second_ctrl_c_kills_the_workers_at_once_and_the_folder_resumes(tmp_path, short30):
     scenario, full = short30
     cut, log = tmp_path / "cut", tmp_path / "cut.log"
@@ -271,6 +278,7 @@ def test_a_second_ctrl_c_kills_the_workers_at_once_and_the_folder_resumes(tmp_pa
     _resume_matches(cut, full)
 
 
+@pytest.mark.slow
 def test_resume_drops_rows_written_after_the_last_checkpoint(tmp_path):
     sc = _short(episodes=12)
     Campaign.start(sc, tmp_path / "full", SerialEvaluator(sc)).run()
@@ -302,6 +310,7 @@ def test_campaign_user_errors_are_one_message_and_exit_code_2(args, needle, tmp_
     assert "Traceback" not in result.output
 
 
+@pytest.mark.slow
 def test_compare_writes_the_table_from_the_run_folders(tmp_path):
     scenario = tmp_path / "short.toml"
     scenario.write_text(_short().to_toml())
@@ -337,6 +346,7 @@ def test_compare_writes_the_table_from_the_run_folders(tmp_path):
     assert (out / "compare.csv").read_text() == before
 
 
+@pytest.mark.slow
 def test_compare_with_a_budget_in_environment_steps(tmp_path):
     scenario = tmp_path / "short.toml"
     sc = _short()
@@ -398,6 +408,7 @@ def test_the_ray_backend_without_ray_installed_is_one_message(tmp_path, monkeypa
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_worker_that_dies_while_idle_is_replaced_without_charging_a_task():
     sc = _short()
     tasks = [Task(i, i, Noise().spec()) for i in range(4)]

@@ -214,6 +214,7 @@ def test_an_invalid_episode_is_never_a_finding(tmp_path):
     assert info["best_max_d_deg"] == max(valid_d)
 
 
+@pytest.mark.slow
 def test_a_campaign_of_mostly_invalid_episodes_stops_with_exit_3(tmp_path, monkeypatch):
     import ast_toolkit.evaluation.local as evaluate
 
@@ -233,6 +234,7 @@ def test_a_campaign_of_mostly_invalid_episodes_stops_with_exit_3(tmp_path, monke
     assert len(_rows(out)) == 18
 
 
+@pytest.mark.slow
 def test_compare_stops_with_exit_3_when_a_campaign_is_mostly_invalid(tmp_path, monkeypatch):
     import ast_toolkit.experiments.compare as compare
 
@@ -249,6 +251,7 @@ def test_compare_stops_with_exit_3_when_a_campaign_is_mostly_invalid(tmp_path, m
 # -- the disk -------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_the_checkpoint_stays_small_and_resume_cuts_the_history_back(tmp_path):
     sc = _short(episodes=24)
     full = tmp_path / "full"
@@ -303,6 +306,7 @@ def test_run_files_and_traces_have_the_same_mode(one_generation):
 
 
 @pytest.mark.parametrize("backend", ["serial", "process"])
+@pytest.mark.slow
 def test_the_progress_callback_sees_every_episode(tmp_path, backend):
     sc = _short(episodes=12)
     ev = SerialEvaluator(sc) if backend == "serial" else ProcessEvaluator(sc, workers=2)
@@ -315,6 +319,7 @@ def test_the_progress_callback_sees_every_episode(tmp_path, backend):
     assert sorted(o.index for o in seen) == list(range(12))
 
 
+@pytest.mark.slow
 def test_without_a_terminal_progress_is_one_plain_line_per_generation(tmp_path):
     scenario = tmp_path / "short.toml"
     scenario.write_text(_short(episodes=12).to_toml())
@@ -336,6 +341,7 @@ def test_the_progress_counts_simulated_seconds_against_a_simulated_time_budget(t
 
 
 @pytest.mark.parametrize(("agent", "params"), [("map_elites", {"population": 3}), ("ns_es", {"population": 4})])
+@pytest.mark.slow
 def test_attackers_with_an_append_only_history_resume_exactly(tmp_path, agent, params):
     n = 2 * params["population"]
     sc = _short(agent=agent, episodes=n, params=params)

@@ -68,6 +68,7 @@ def _assert_same(outcomes, reference):
         assert np.array_equal(a.episode.data, b.episode.data), a.index
 
 
+@pytest.mark.slow
 def test_one_and_two_workers_fly_the_episodes_of_the_serial_backend(dispersed):
     reference = SerialEvaluator(dispersed).map(_tasks())
     assert len({o.episode["vc_kts"][0] for o in reference}) == 6  # six different starts
@@ -79,6 +80,7 @@ def test_one_and_two_workers_fly_the_episodes_of_the_serial_backend(dispersed):
             ev.close()
 
 
+@pytest.mark.slow
 def test_ray_actors_fly_the_episodes_of_the_serial_backend(dispersed):
     from ast_toolkit.evaluation.ray import RayEvaluator
 

@@ -9,6 +9,7 @@ import textwrap
 
 import gymnasium as gym
 import numpy as np
+import pytest
 from gymnasium.wrappers import NormalizeObservation, RecordEpisodeStatistics, TimeLimit
 from stable_baselines3.common.monitor import Monitor
 
@@ -115,6 +116,7 @@ def test_the_module_prefixed_id_needs_no_import(tmp_path):
     assert got == {"id": ENV_ID, "obs": [17]}
 
 
+@pytest.mark.slow
 def test_sb3_subproc_vec_env_needs_only_import_ast_toolkit(tmp_path):
     # Spawned workers re-import this script's top level only: ``import ast_toolkit`` registers the id there.
     (tmp_path / "short.toml").write_text(f"[aircraft]\nh_agl_ft = 200.0\n[episode]\nmax_time_s = {FRAMES * 0.01}\n")

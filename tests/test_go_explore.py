@@ -204,6 +204,7 @@ def test_a_chain_stays_small_and_bounded_after_many_returns():
     assert len(json.dumps(agent.state_dict())) < 2000 * len(agent.cells)
 
 
+@pytest.mark.slow
 def test_a_short_campaign_on_the_default_scenario_trips_the_monitor(tmp_path):
     # Measured: seed 0 trips first at its 20th episode (generation 2 of 8 candidates), at the
     # touchdown: a return to a contact cell that pulls (landing bounce / mode mismatch).

@@ -259,6 +259,7 @@ def _skill_accuracy(episodes: list[tuple[np.ndarray, int]], per_skill: int) -> f
     return float(np.mean(scores))
 
 
+@pytest.mark.slow
 def test_skills_stay_distinguishable_after_a_short_training_on_the_real_environment(tmp_path):
     # 6 s of the short approach, 4 skills, 8 generations (38,400 frames). Without the LEADS reward
     # the attack pulls the skills together: measured over campaign seeds 0-3, held-out accuracy

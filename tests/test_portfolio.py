@@ -106,6 +106,7 @@ def test_the_portfolio_needs_its_own_parameterisation():
         make_agent("portfolio", {}, parameterisation("mlp"), 0)
 
 
+@pytest.mark.slow
 def test_a_resumed_portfolio_campaign_flies_what_an_uninterrupted_one_flies(resumed_flies_the_whole):
     def short(episodes):
         data = {**SHORT.to_dict(), "campaign": {

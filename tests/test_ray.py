@@ -27,6 +27,9 @@ if sys.modules.get("ray") is not None and os.environ.get(LOCAL_ONLY_ENV) != "0":
 os.environ[LOCAL_ONLY_ENV] = "0"
 ray = pytest.importorskip("ray")
 
+#: Every test here starts or joins a Ray cluster.
+pytestmark = pytest.mark.slow
+
 import numpy as np  # noqa: E402
 from typer.testing import CliRunner  # noqa: E402
 

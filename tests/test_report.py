@@ -227,6 +227,7 @@ def test_trace_re_flies_any_episode_into_a_trace_replay_accepts(run_dirs, tmp_pa
         assert bad.exit_code == 2 and needle in bad.output and "Traceback" not in bad.output, bad.output
 
 
+@pytest.mark.slow
 def test_resume_drops_the_candidates_of_the_generations_flown_again(tmp_path):
     sc = scenario_from_dict(SHORT)
     Campaign.start(sc, tmp_path / "full", SerialEvaluator(sc)).run()

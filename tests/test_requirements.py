@@ -19,7 +19,7 @@ from ast_toolkit.measures.objectives import OBJECTIVES
 from ast_toolkit.policies import NOMINAL
 from ast_toolkit.policies.attacks import ATTACKS
 from ast_toolkit.requirements import RequirementError, Requirements, parse, signal_trace
-from ast_toolkit.runfolder import EPISODE_COLUMNS
+from ast_toolkit.runfolder import EPISODE_COLUMNS, read_episodes
 from ast_toolkit.scenario import ScenarioError, oracle_requirements, scenario_from_dict
 from ast_toolkit.sim.core import rollout
 from ast_toolkit.traces import read_trace, write_trace
@@ -189,9 +189,7 @@ def test_a_robustness_campaign_writes_the_requirement_columns_and_failures(tmp_p
     sc = scenario_from_dict(json.loads(json.dumps(SHORT)))
     out = tmp_path / "run"
     Campaign.start(sc, out, SerialEvaluator(sc)).run()
-    with open(out / "episodes.csv", newline="") as f:
-        reader = csv.DictReader(f)
-        rows, names = list(reader), reader.fieldnames
+    rows, names = read_episodes(out)
     assert tuple(names) == EPISODE_COLUMNS + ("req_d_small_rho", "req_d_small_s", "req_d_small_by",
                                               "req_no_tail_strike_rho", "req_no_tail_strike_s", "req_no_tail_strike_by")
     req = Requirements(sc.requirement_specs())
@@ -219,7 +217,8 @@ def test_a_robustness_campaign_writes_the_requirement_columns_and_failures(tmp_p
     result = runner.invoke(app, ["report", str(out), "--out", str(tmp_path / "rep")])
     assert result.exit_code == 0, result.output
     md = (tmp_path / "rep" / "summary.md").read_text()
-    assert "## Requirements" in md and "requirement:d_small" in md and "decided by d_deg < 0.5" in md
+    # Markdown viewers render HTML: the sub-formula's "<" is escaped in the prose (and reads "<").
+    assert "## Requirements" in md and "requirement:d_small" in md and "decided by d_deg &lt; 0.5" in md
 
 
 def test_the_default_scenario_documents_the_oracles_as_requirements(scenario):
@@ -228,6 +227,7 @@ def test_the_default_scenario_documents_the_oracles_as_requirements(scenario):
         assert f'# formula = "{r["formula"]}"' in text
 
 
+@pytest.mark.slow
 def test_compare_prints_the_arch_comp_table_for_requirements(tmp_path):
     data = json.loads(json.dumps(SHORT))
     data["campaign"].pop("backend")
