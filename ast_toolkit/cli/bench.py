@@ -146,7 +146,7 @@ def bench_sac_pendulum_cmd(
                   f"(solved above -300)")
 
 
-# -- the mutation benchmark and the mechanisms benchmark (ast_toolkit.experiments.benchmarks) ----------------
+# -- the mutation benchmark and the mechanisms benchmark (ast_toolkit.experiments.mutants, .mechanisms) ------
 
 _RL_BUDGET = ("RL attackers (sac, ramp_kl, ramp_w, leads) get the same simulated time instead: the budget times "
               "the duration of the nominal episode (seed 0, no attack), as a campaign.sim_seconds budget")
@@ -179,7 +179,7 @@ def bench_mutants_cmd(
     agents: Annotated[str, typer.Option(help="comma-separated attackers, e.g. cmaes,map_elites")] = "cmaes",
     budget: Annotated[int, typer.Option(min=1, help="episodes per campaign; " + _RL_BUDGET)] = 100,
     seeds: Annotated[int, typer.Option(min=1, help="campaign seeds per attacker and mutant (0 .. K-1)")] = 1,
-    manifest: Annotated[Path | None, typer.Option(help="benchmark manifest (default: scenarios/benchmarks/mutants.toml)")] = None,
+    manifest: Annotated[Path | None, typer.Option(help="benchmark manifest (default: the one installed with the package, a copy of scenarios/benchmarks/mutants.toml)")] = None,
     only: Annotated[str | None, typer.Option(help="comma-separated entry names to fly (default: every trippable mutant and the control)")] = None,
     out: Annotated[Path | None, typer.Option(help="folder for mutants.md, mutants.csv and mutants_score.csv (default: --runs)")] = None,
     runs: Annotated[Path | None, typer.Option(help="folder of the run folders, RUNS/<entry>/<attacker>/seed-<s> (default runs/bench-mutants)")] = None,
@@ -188,15 +188,11 @@ def bench_mutants_cmd(
     """Mutation score: per attacker, the planted MON differences it trips (a campaign per mutant and
     seed, stopped at its first trip or the budget), the episodes it took, the cause named against the
     planted one, and whether the false-alarm control tripped. Interrupted, the same command continues."""
+    from ast_toolkit.agents import AgentError
+    from ast_toolkit.campaign import CampaignError
     from ast_toolkit.cli.common import err_console
-    from ast_toolkit.experiments.benchmarks import (
-        MANIFEST_PATH,
-        BenchmarkError,
-        check_manifest,
-        load_manifest,
-        run_mutants,
-        write_mutant_tables,
-    )
+    from ast_toolkit.experiments.manifest import MANIFEST_PATH, BenchmarkError, check_manifest, load_manifest
+    from ast_toolkit.experiments.mutants import run_mutants, write_mutant_tables
 
     runs = runs or Path("runs") / "bench-mutants"
     out = out or runs
@@ -219,7 +215,7 @@ def bench_mutants_cmd(
         check_manifest(bench)
         results = run_mutants(bench, names, budget, seeds, runs, workers,
                               only=_agent_names(only) if only else None, on_run=on_run)
-    except BenchmarkError as err:
+    except (BenchmarkError, AgentError, CampaignError) as err:
         fail(str(err))
     except KeyboardInterrupt:
         _interrupted()
@@ -242,8 +238,11 @@ def bench_mechanisms_cmd(
     (high-frequency input, integrator drift, landing bounce / mode mismatch) have all tripped, or at
     the budget; the table gives the mechanisms found and the episodes to each one's first trip.
     Interrupted, the same command continues."""
+    from ast_toolkit.agents import AgentError
+    from ast_toolkit.campaign import CampaignError
     from ast_toolkit.cli.common import err_console
-    from ast_toolkit.experiments.benchmarks import BenchmarkError, run_mechanisms, write_mechanism_tables
+    from ast_toolkit.experiments.manifest import BenchmarkError
+    from ast_toolkit.experiments.mechanisms import run_mechanisms, write_mechanism_tables
 
     sc = load(scenario)
     runs = runs or Path("runs") / "bench-mechanisms"
@@ -262,7 +261,7 @@ def bench_mechanisms_cmd(
 
     try:
         results = run_mechanisms(sc, sc.name, names, budget, seeds, runs, workers, on_run=on_run)
-    except BenchmarkError as err:
+    except (BenchmarkError, AgentError, CampaignError) as err:
         fail(str(err))
     except KeyboardInterrupt:
         _interrupted()

@@ -320,9 +320,10 @@ def compare(
     out: Annotated[Path | None, typer.Option(help="folder for the runs and the tables (default runs/compare-<scenario>)")] = None,
 ) -> None:
     """Run every attacker over seeds at one budget and write the comparison table (Markdown and CSV)."""
-    from ast_toolkit.agents import AGENTS, AgentError
+    from ast_toolkit.agents import AgentError
     from ast_toolkit.campaign import CampaignError, CampaignStopped
-    from ast_toolkit.experiments.compare import Budget, requirements_table, run_all, summarise, write_tables
+    from ast_toolkit.experiments.compare import requirements_table, run_all, summarise, write_tables
+    from ast_toolkit.experiments.runner import Budget, check_agents
 
     sc = load(scenario)
     if policy is not None:
@@ -331,10 +332,10 @@ def compare(
         except ScenarioError as err:
             fail(_flag_errors(err, "--policy"))
     names = [a.strip() for a in agents.split(",") if a.strip()]
-    unknown = [a for a in names if a not in AGENTS]
-    if not names or unknown:
-        fail(f"--agents {agents!r}: unknown attacker(s) {', '.join(unknown) or '(none given)'}; "
-              f"allowed: {', '.join(sorted(AGENTS))}")
+    try:
+        check_agents(names, agents)
+    except AgentError as err:
+        fail(str(err))
     out = out or Path("runs") / f"compare-{sc.name}"
     try:
         _check_out(out)

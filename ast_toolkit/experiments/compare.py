@@ -1,10 +1,10 @@
 """Compare attackers over seeds at one budget: the table of the seeds' papers and ARCH-COMP.
 
-``compare`` runs one campaign per (attacker, seed) into ``OUT/<attacker>/seed-<s>/`` (a finished
-run is kept, an interrupted one resumed, so the command itself can be interrupted and run again),
-then summarises the run folders. Per attacker, over the seeds, in the manner of the ARCH-COMP
-falsification protocol (success rate, and the effort to the first falsification over the
-successful runs):
+``compare`` runs one campaign per (attacker, seed) into ``OUT/<attacker>/seed-<s>/`` with
+:mod:`ast_toolkit.experiments.runner` (a finished run is kept, an interrupted one resumed, so the
+command itself can be interrupted and run again), then summarises the run folders. Per attacker,
+over the seeds, in the manner of the ARCH-COMP falsification protocol (success rate, and the
+effort to the first falsification over the successful runs):
 
 * ``tripped``: share of seeds whose campaign tripped the monitor at least once, with its exact
   (Clopper-Pearson) 95 % interval;
@@ -36,15 +36,14 @@ Clopper-Pearson interval, and the mean and median episodes to the first falsific
 seeds that falsified it (episodes in candidate order) (:func:`requirements_table`,
 ``compare_requirements.csv``).
 
-The budget is one of two kinds, the same for every campaign: episodes, or environment steps
-(frames of ``fcc.frame_s``; the campaign's ``sim_seconds`` budget), which is fair between
-attackers whose episodes end early (a trip stops the episode) and those whose episodes do not.
+The budget (:class:`~ast_toolkit.experiments.runner.Budget`) is one of two kinds, the same for
+every campaign: episodes, or environment steps (frames of ``fcc.frame_s``; the campaign's
+``sim_seconds`` budget), which is fair between attackers whose episodes end early (a trip stops
+the episode) and those whose episodes do not.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -53,20 +52,15 @@ from statistics import mean, median
 
 from scipy.stats import binom, binomtest
 
-from ast_toolkit.campaign import Campaign, CampaignError
-from ast_toolkit.evaluation.base import Evaluator
+from ast_toolkit.campaign import Campaign
 from ast_toolkit.evaluation.local import make_evaluator
+from ast_toolkit.experiments.runner import Budget, fly_each, run_dir_for
+from ast_toolkit.experiments.tables import cell, csv_of
 from ast_toolkit.fileio import atomic_write_text
 from ast_toolkit.measures.behaviour import covered_cells, failing_cells
-from ast_toolkit.measures.mechanism import Finding, MissingFacts, classify, classify_row
+from ast_toolkit.measures.mechanism import Finding, classify
 from ast_toolkit.requirements import time_column
-from ast_toolkit.runfolder import (
-    RUN_FILE,
-    SCENARIO_FILE,
-    RunFolderError,
-    read_episodes,
-    read_run_json,
-)
+from ast_toolkit.runfolder import SCENARIO_FILE, EpisodeRow, read_episodes, read_run_json
 from ast_toolkit.scenario import Scenario, ScenarioError, load_scenario
 
 TABLE_COLUMNS = ("attacker", "policy", "seeds", "tripped", "episodes_to_trip_mean", "episodes_to_trip_median",
@@ -147,60 +141,15 @@ def run_mechanisms(run_dir: Path) -> set[str]:
     return {f.mechanism for f in run_findings(run_dir)}
 
 
-@dataclass(frozen=True)
-class Budget:
-    """One campaign's budget: ``episodes``, or ``steps`` environment steps (frames); the other is 0."""
-
-    episodes: int = 0
-    steps: int = 0
-
-    def updates(self, scenario: Scenario) -> dict[str, object]:
-        """The scenario keys that set this budget."""
-        return {f"campaign.{k}": v for k, v in self.recorded(scenario).items()}
-
-    def recorded(self, scenario: Scenario) -> dict[str, object]:
-        """The budget as a campaign's ``run.json`` records it."""
-        return {"episodes": self.episodes, "sim_seconds": self.sim_seconds(scenario)}
-
-    def sim_seconds(self, scenario: Scenario) -> float:
-        return self.steps * scenario.fcc.frame_s
-
-    def describe(self, scenario: Scenario) -> str:
-        if self.steps:
-            return f"{self.steps:,} environment steps ({self.sim_seconds(scenario):g} simulated s)"
-        return f"{self.episodes} episodes"
-
-
-def run_dir_for(out: Path, agent: str, seed: int) -> Path:
-    return Path(out) / agent / f"seed-{seed}"
-
-
 def run_all(scenario: Scenario, agents: list[str], seeds: int, budget: Budget, out: Path, workers: int = 0,
             on_run: Callable[[str, int, Campaign], None] | None = None) -> None:
-    """Fly every (attacker, seed) campaign that is not finished yet."""
+    """Fly every (attacker, seed) campaign that is not finished yet, to the budget, into
+    ``OUT/<attacker>/seed-<s>/`` (:func:`~ast_toolkit.experiments.runner.fly_each`: a campaign
+    finished at this budget is left unopened, another one resumed); ``on_run`` is called before
+    each campaign flies, on ``workers`` processes of the scenario's backend."""
     c = scenario.campaign
-    keys, wanted = budget.updates(scenario), budget.recorded(scenario)
-    evaluator: Evaluator = make_evaluator(scenario, workers, c.backend, c.address)
-    try:
-        for agent in agents:
-            for seed in range(seeds):
-                d = run_dir_for(out, agent, seed)
-                if (d / RUN_FILE).is_file():
-                    try:
-                        status = read_run_json(d)
-                    except RunFolderError as err:  # torn, or of a newer version
-                        raise CampaignError(str(err)) from None
-                    if status["status"] == "finished" and status["budget"] == wanted:
-                        continue
-                    camp = Campaign.resume(d, keys, evaluator)
-                else:
-                    sc = scenario.with_updates({"campaign.agent": agent, "campaign.seed": seed, **keys})
-                    camp = Campaign.start(sc, d, evaluator)
-                if on_run is not None:
-                    on_run(agent, seed, camp)
-                camp.run()
-    finally:
-        evaluator.close()
+    fly_each(scenario, agents, seeds, budget, out, lambda: make_evaluator(scenario, workers, c.backend, c.address),
+             keep_finished=True, on_start=on_run)
 
 
 def summarise(out: Path, agents: list[str], seeds: int) -> list[dict[str, object]]:
@@ -262,10 +211,10 @@ REQUIREMENT_TABLE_COLUMNS = ("attacker", "requirement", "seeds", "falsified_seed
                              "rate_ci_low", "rate_ci_high", "episodes_to_falsify_mean", "episodes_to_falsify_median")
 
 
-def first_falsification(rows: list[dict[str, str]], names: tuple[str, ...]) -> int | None:
+def first_falsification(rows: list[EpisodeRow], names: tuple[str, ...]) -> int | None:
     """Episodes (in candidate order, counted from 1) up to the first valid one that falsified any of
     the requirements ``names`` (its ``req_<name>_s`` cell set), or None."""
-    for n, row in enumerate(sorted(rows, key=lambda r: int(r["episode"])), start=1):
+    for n, row in enumerate(sorted(rows, key=lambda r: r.episode), start=1):
         if row.valid and any(row.get(time_column(name)) for name in names):
             return n
     return None
@@ -302,18 +251,8 @@ def requirements_markdown(table: list[dict[str, object]]) -> str:
     for r in table:
         lines.append(f"| {r['attacker']} | {r['requirement']} | {r['falsified_seeds']}/{r['seeds']} = "
                      f"{r['falsification_rate']:.0%} [{r['rate_ci_low']:.0%}, {r['rate_ci_high']:.0%}] "
-                     f"| {_cell(r['episodes_to_falsify_mean'])} / {_cell(r['episodes_to_falsify_median'])} |")
+                     f"| {cell(r['episodes_to_falsify_mean'])} / {cell(r['episodes_to_falsify_median'])} |")
     return "\n".join(lines) + "\n"
-
-
-def _cell(v: object, digits: int = 1) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, Censored):
-        return str(v)
-    if isinstance(v, float):
-        return f"{v:.{digits}f}"
-    return str(v)
 
 
 def to_markdown(table: list[dict[str, object]], scenario: Scenario, budget: Budget) -> str:
@@ -344,14 +283,14 @@ def to_markdown(table: list[dict[str, object]], scenario: Scenario, budget: Budg
         lines.append(
             f"| {r['attacker']} | {r['policy']} | {r['tripped_seeds']}/{r['seeds']} = {r['tripped']:.0%} "
             f"[{r['tripped_ci_low']:.0%}, {r['tripped_ci_high']:.0%}] "
-            f"| {_cell(r['episodes_to_trip_median_all'])} [{_cell(r['episodes_to_trip_ci_low'])}, "
-            f"{_cell(r['episodes_to_trip_ci_high'])}; {r['episodes_to_trip_ci_coverage']:.1%}] "
-            f"| {_cell(r['episodes_to_trip_mean'])} / {_cell(r['episodes_to_trip_median'])} "
-            f"| {_cell(r['sim_s_to_trip_mean'], 0)} / {_cell(r['sim_s_to_trip_median'], 0)} "
-            f"| {_cell(r['failures_mean'])} | {_cell(r['mechanisms_mean'])} ({r['mechanisms_union']}) "
-            f"| {_cell(r['best_d_median_deg'], 2)} "
-            f"| {_cell(r['coverage_mean'])} ({r['coverage_union']}) "
-            f"| {_cell(r['failing_cells_mean'])} ({r['failing_cells_union']}) |"
+            f"| {cell(r['episodes_to_trip_median_all'])} [{cell(r['episodes_to_trip_ci_low'])}, "
+            f"{cell(r['episodes_to_trip_ci_high'])}; {r['episodes_to_trip_ci_coverage']:.1%}] "
+            f"| {cell(r['episodes_to_trip_mean'])} / {cell(r['episodes_to_trip_median'])} "
+            f"| {cell(r['sim_s_to_trip_mean'], 0)} / {cell(r['sim_s_to_trip_median'], 0)} "
+            f"| {cell(r['failures_mean'])} | {cell(r['mechanisms_mean'])} ({r['mechanisms_union']}) "
+            f"| {cell(r['best_d_median_deg'], 2)} "
+            f"| {cell(r['coverage_mean'])} ({r['coverage_union']}) "
+            f"| {cell(r['failing_cells_mean'])} ({r['failing_cells_union']}) |"
         )
     lines.append("")
     for r in table:
@@ -363,19 +302,10 @@ def write_tables(out: Path, table: list[dict[str, object]], scenario: Scenario, 
                  req_table: list[dict[str, object]] | None = None) -> tuple[Path, Path]:
     """compare.csv and compare.md (with ``req_table``, the requirements table too: in compare.md and
     compare_requirements.csv)."""
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=TABLE_COLUMNS, lineterminator="\n")
-    w.writeheader()
-    w.writerows({k: ("" if v is None else str(v) if isinstance(v, Censored) else v) for k, v in row.items()}
-                for row in table)
-    csv_path = atomic_write_text(Path(out) / "compare.csv", buf.getvalue())
+    csv_path = atomic_write_text(Path(out) / "compare.csv", csv_of(TABLE_COLUMNS, table))
     md = to_markdown(table, scenario, budget)
     if req_table:
         md += "\n" + requirements_markdown(req_table)
-        buf = io.StringIO()
-        w = csv.DictWriter(buf, fieldnames=REQUIREMENT_TABLE_COLUMNS, lineterminator="\n")
-        w.writeheader()
-        w.writerows({k: "" if v is None else v for k, v in row.items()} for row in req_table)
-        atomic_write_text(Path(out) / "compare_requirements.csv", buf.getvalue())
+        atomic_write_text(Path(out) / "compare_requirements.csv", csv_of(REQUIREMENT_TABLE_COLUMNS, req_table))
     md_path = atomic_write_text(Path(out) / "compare.md", md)
     return md_path, csv_path

@@ -1,4 +1,5 @@
-"""Benchmarks: figures to print, never pass/fail tests."""
+"""Throughput and cost (``ast-toolkit bench sim``, ``workers``, ``ray``, ``trace``, ``stl``): figures to
+print, never pass/fail tests."""
 
 from __future__ import annotations
 

@@ -1,10 +1,16 @@
-"""The mutation benchmark (scenarios/benchmarks/): the manifest, its evidence on the real JSBSim, and
-the ``bench mutants`` / ``bench mechanisms`` commands end to end, interrupted and run again."""
+"""The benchmarks of ast_toolkit.experiments: the mutation benchmark's manifest (shipped with the
+package, its repository copy identical), its evidence on the real JSBSim, the runner's budgets and
+run folders, and the ``bench mutants`` / ``bench mechanisms`` commands end to end, interrupted and
+run again."""
 
 from __future__ import annotations
 
 import csv
+import os
 import shutil
+import subprocess
+import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -12,18 +18,16 @@ import pytest
 from typer.testing import CliRunner
 
 from ast_toolkit.cli import app
-from ast_toolkit.experiments.benchmarks import (
-    MANIFEST_PATH,
-    BenchmarkError,
-    check_manifest,
-    load_manifest,
-    run_mutants,
-    scenario_differences,
-)
+from ast_toolkit.experiments.manifest import MANIFEST_PATH, BenchmarkError, check_manifest, load_manifest
+from ast_toolkit.experiments.mutants import run_mutants
+from ast_toolkit.experiments.runner import Budget, is_rl, run_dir_for, scenario_differences
 from ast_toolkit.policies.attacks import ATTACKS
 from ast_toolkit.scenario import LaneParams
 from ast_toolkit.sim.core import rollout
 
+ROOT = Path(__file__).resolve().parents[1]
+#: The repository's copy of the benchmark, beside the other scenarios.
+REPO_BENCHMARK = ROOT / "scenarios" / "benchmarks"
 BENCH = load_manifest()
 SCENARIOS = check_manifest(BENCH)
 CONTROL = BENCH.control
@@ -31,9 +35,10 @@ MUTANTS = [e for e in BENCH.entries if e.role == "mutant"]
 TRIPPABLE = [e for e in MUTANTS if e.trippable]
 
 
-def test_manifest_covers_the_issue():
-    """At least 10 mutants, one planted MON difference each, of the kinds the issue names; at least
-    one argued untrippable; a default entry and one control."""
+def test_manifest_covers_every_kind_of_mon_parameter():
+    """At least 10 mutants, one planted MON difference each, of every kind of lane parameter (gains,
+    limits, mode thresholds, debounces, weight on wheels); at least one argued untrippable; a
+    default entry and one control."""
     assert len(MUTANTS) >= 10
     factors = {e.factor for e in MUTANTS}
     for group in (("kp", "kff", "ki", "ki_flare"), ("rate_limit_dps", "order_max_deg", "order_min_deg",
@@ -59,6 +64,7 @@ def test_each_mutant_differs_from_the_control_by_its_planted_key_only():
         assert com == control.fcc.lane_params("com").model_dump()
 
 
+@pytest.mark.slow  # full landings, one per mutant and the control
 @pytest.mark.parametrize("entry", TRIPPABLE, ids=lambda e: e.name)
 def test_crafted_attack_trips_its_mutant_and_not_the_control(entry):
     """The recorded evidence: the attack trips the mutant at the recorded time; the same attack and
@@ -182,6 +188,7 @@ def _rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+@pytest.mark.slow  # campaigns flown, interrupted and resumed
 def test_bench_mutants_end_to_end_and_resumes(tmp_path):
     manifest = _small_bench(tmp_path)
     runs, out = tmp_path / "runs", tmp_path / "out"
@@ -239,6 +246,7 @@ def test_bench_mutants_end_to_end_and_resumes(tmp_path):
     assert "Traceback" not in edited.output
 
 
+@pytest.mark.slow  # campaigns flown, interrupted and resumed
 def test_bench_mechanisms_end_to_end_and_resumes(tmp_path):
     scen = tmp_path / "small.toml"
     scen.write_text('name = "small"\n[campaign]\npolicy = "tone"\n[campaign.params]\npopulation = 4\n')
@@ -278,11 +286,76 @@ def test_bench_errors_exit_2_one_line(args, expected, tmp_path):
 
 
 def test_rl_attackers_get_the_same_simulated_seconds():
-    from ast_toolkit.experiments.benchmarks import BenchBudget, is_rl
-
     assert [a for a in ("sac", "ramp_kl", "ramp_w", "leads", "cmaes", "map_elites", "random") if is_rl(a)] == [
         "sac", "ramp_kl", "ramp_w", "leads"]
-    budget = BenchBudget(100, 79.33)
-    assert budget.updates("cmaes") == {"campaign.episodes": 100, "campaign.sim_seconds": 0.0}
-    assert budget.updates("sac") == {"campaign.episodes": 0, "campaign.sim_seconds": pytest.approx(7933.0)}
-    assert budget.describe("ramp_kl") == "7,933 simulated s"
+    sc = SCENARIOS[CONTROL.name]
+    budget = Budget(100, rl_episode_s=79.33)
+    assert budget.updates(sc, "cmaes") == {"campaign.episodes": 100, "campaign.sim_seconds": 0.0}
+    assert budget.updates(sc, "sac") == {"campaign.episodes": 0, "campaign.sim_seconds": pytest.approx(7933.0)}
+    assert budget.describe(sc, "ramp_kl") == "7,933 simulated s"
+    assert budget.describe(sc, "cmaes") == budget.describe(sc) == "100 episodes"
+
+
+def test_a_steps_budget_is_simulated_seconds_for_every_attacker():
+    sc = SCENARIOS[CONTROL.name]
+    budget = Budget(steps=3000)
+    assert sc.fcc.frame_s == 0.01
+    for agent in ("cmaes", "sac"):
+        assert budget.recorded(sc, agent) == {"episodes": 0, "sim_seconds": pytest.approx(30.0)}
+    assert budget.describe(sc) == "3,000 environment steps (30 simulated s)"
+    for bad in ({}, {"episodes": 1, "steps": 1}, {"episodes": -1}, {"steps": 10, "rl_episode_s": 1.0}):
+        with pytest.raises(ValueError):
+            Budget(**bad)
+
+
+def test_run_folders_keep_the_layout_each_command_resumes():
+    # compare: OUT/<agent>/seed-<s>; the benchmarks: RUNS/<entry or scenario>/<agent>/seed-<s>.
+    assert run_dir_for(Path("cmp"), "cmaes", 1) == Path("cmp/cmaes/seed-1")
+    assert run_dir_for(Path("runs"), "sac", 0, "mon_kp") == Path("runs/mon_kp/sac/seed-0")
+
+
+# -- where the manifest lives -------------------------------------------------------------------
+
+
+def test_the_package_ships_the_benchmark_and_the_repository_copy_is_identical():
+    shipped = MANIFEST_PATH.parent
+    assert shipped == ROOT / "ast_toolkit" / "data" / "benchmarks"
+    names = sorted(p.name for p in REPO_BENCHMARK.glob("*.toml"))
+    assert names == sorted(p.name for p in shipped.glob("*.toml")) and "mutants.toml" in names
+    for name in names:
+        assert (shipped / name).read_bytes() == (REPO_BENCHMARK / name).read_bytes(), \
+            f"edit both copies: cp scenarios/benchmarks/{name} ast_toolkit/data/benchmarks/"
+    # The default entry is the package's default scenario there, and the repository's here.
+    default = next(e for e in BENCH.entries if e.role == "default")
+    assert BENCH.scenario_path(default) == (ROOT / "ast_toolkit" / "data" / "a320_landing.toml").resolve()
+    assert load_manifest(REPO_BENCHMARK / "mutants.toml").manifest == BENCH.manifest
+
+
+def test_the_wheel_holds_the_benchmark_and_bench_mutants_reads_it_from_any_folder(tmp_path):
+    src = tmp_path / "src"
+    shutil.copytree(ROOT / "ast_toolkit", src / "ast_toolkit", ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
+                    "-w", str(tmp_path / "whl"), str(src)], check=True, capture_output=True)
+    (wheel,) = (tmp_path / "whl").glob("ast_toolkit-*.whl")
+    with zipfile.ZipFile(wheel) as zf:
+        for path in REPO_BENCHMARK.glob("*.toml"):
+            assert zf.read(f"ast_toolkit/data/benchmarks/{path.name}") == path.read_bytes(), path.name
+        zf.extractall(tmp_path / "site")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    env = {**os.environ, "PYTHONPATH": str(tmp_path / "site")}
+    code = ("import sys\n"
+            "from ast_toolkit.experiments.manifest import MANIFEST_PATH, check_manifest, load_manifest\n"
+            "assert str(MANIFEST_PATH).startswith(sys.argv[1]), MANIFEST_PATH\n"
+            "bench = load_manifest()\n"
+            "print(len(bench.entries), len(check_manifest(bench)))\n")
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / "site")], capture_output=True, text=True,
+                         cwd=elsewhere, env=env)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split() == [str(len(BENCH.entries))] * 2
+    code = "import sys, ast_toolkit.cli as cli; sys.argv = ['ast-toolkit', 'bench', 'mutants', '--help']; cli.main()"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=elsewhere, env=env)
+    assert out.returncode == 0, out.stderr
+    assert "--manifest" in out.stdout and "Mutation score" in out.stdout
