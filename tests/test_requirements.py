@@ -244,8 +244,7 @@ def test_compare_prints_the_arch_comp_table_for_requirements(tmp_path):
     for r in table:
         efforts = []
         for s in range(2):
-            with open(out / r["attacker"] / f"seed-{s}" / "episodes.csv", newline="") as f:
-                rows = list(csv.DictReader(f))
+            rows = read_episodes(out / r["attacker"] / f"seed-{s}")[0]
             names = ("d_small", "no_tail_strike") if r["requirement"] == "any" else (r["requirement"],)
             if (e := first_falsification(rows, names)) is not None:
                 efforts.append(e)
