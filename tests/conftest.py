@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import os
 import secrets
+import shutil
+import subprocess
+import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -90,3 +93,17 @@ def resumed_flies_the_whole(tmp_path) -> Callable[..., list[str]]:
 def episode_rows(run_dir: str | Path) -> list[EpisodeRow]:
     """The rows of a run folder's episodes.csv, as every reader of the package gets them."""
     return read_episodes(Path(run_dir))[0]
+
+
+@pytest.fixture(scope="session")
+def wheel(tmp_path_factory) -> Path:
+    """The package built as a wheel from this checkout (once a session), as a user would install it."""
+    tmp = tmp_path_factory.mktemp("wheel")
+    src = tmp / "src"
+    shutil.copytree(ROOT / "ast_toolkit", src / "ast_toolkit", ignore=shutil.ignore_patterns("__pycache__"))
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, src / name)
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
+                    "-w", str(tmp / "whl"), str(src)], check=True, capture_output=True)
+    (built,) = (tmp / "whl").glob("ast_toolkit-*.whl")
+    return built

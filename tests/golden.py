@@ -16,8 +16,9 @@ The jobs:
 
 What is fingerprinted: every file under OUT/ by its SHA-256, except what records wall-clock time or
 the machine (``timing.json``; in ``run.json`` the ``timing`` and ``versions`` keys), which is
-compared after those keys are dropped. Each job runs from OUT/ with relative folders, so the paths
-written into files are the same in every recording.
+compared after those keys are dropped, and the inputs (``OUT/scenarios/``, a copy of the checkout's
+``scenarios/``). Each job runs from OUT/ with relative paths, so the paths written into files are
+the same in every recording, from any checkout.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -51,7 +53,7 @@ def _agents() -> list[str]:
 def _jobs(short: str) -> list[list[str]]:
     agents = ",".join(a for a in _agents() if a != "portfolio")
     return [
-        ["run", str(ROOT / "scenarios" / "a320_landing.toml"), "--out", "main", "--workers", "2"],
+        ["run", "scenarios/a320_landing.toml", "--out", "main", "--workers", "2"],
         ["report", "main", "--out", "main-report"],
         ["compare", short, "--agents", agents, "--seeds", "2", "--budget", "8", "--workers", "1",
          "--out", "compare"],
@@ -59,7 +61,7 @@ def _jobs(short: str) -> list[list[str]]:
         ["run", short, "--agent", "ramp_kl", "--budget", "3", "--out", "rl"],
         ["run", short, "--agent", "cmaes", "--budget", "12", "--backend", "ray", "--workers", "2", "--out", "ray"],
         ["bench", "mutants", "--agents", "cmaes", "--budget", "12", "--only", "control,mon_kp,mon_rate_limit",
-         "--manifest", str(ROOT / "scenarios" / "benchmarks" / "mutants.toml"), "--runs", "mutants",
+         "--manifest", "scenarios/benchmarks/mutants.toml", "--runs", "mutants",
          "--out", "mutants"],
     ]
 
@@ -75,6 +77,7 @@ def _fingerprint(path: Path) -> str:
 
 def record(out: Path) -> None:
     out.mkdir(parents=True, exist_ok=False)
+    shutil.copytree(ROOT / "scenarios", out / "scenarios")
     (out / "short.toml").write_text(SHORT_TOML)
     # Ray runs with token authentication: one token for the recording's local instance.
     env = {**os.environ, "COLUMNS": "120", "RAY_AUTH_TOKEN": os.environ.get("RAY_AUTH_TOKEN", "golden-" + "0" * 56)}
@@ -82,7 +85,8 @@ def record(out: Path) -> None:
         print("golden:", " ".join(job), flush=True)
         subprocess.run(_command() + job, cwd=out, check=True, env=env, stdout=subprocess.DEVNULL)
     prints = {p.relative_to(out).as_posix(): _fingerprint(p) for p in sorted(out.rglob("*"))
-              if p.is_file() and p.name not in VOLATILE_FILES and p.name != "golden.json"}
+              if p.is_file() and p.name not in VOLATILE_FILES and p.name != "golden.json"
+              and p.relative_to(out).parts[0] != "scenarios"}
     (out / "golden.json").write_text(json.dumps(prints, indent=1, sort_keys=True) + "\n")
     print(f"golden: {len(prints)} files fingerprinted in {out / 'golden.json'}")
 

@@ -331,14 +331,7 @@ def test_the_package_ships_the_benchmark_and_the_repository_copy_is_identical():
     assert load_manifest(REPO_BENCHMARK / "mutants.toml").manifest == BENCH.manifest
 
 
-def test_the_wheel_holds_the_benchmark_and_bench_mutants_reads_it_from_any_folder(tmp_path):
-    src = tmp_path / "src"
-    shutil.copytree(ROOT / "ast_toolkit", src / "ast_toolkit", ignore=shutil.ignore_patterns("__pycache__"))
-    for name in ("pyproject.toml", "README.md"):
-        shutil.copy(ROOT / name, src / name)
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
-                    "-w", str(tmp_path / "whl"), str(src)], check=True, capture_output=True)
-    (wheel,) = (tmp_path / "whl").glob("ast_toolkit-*.whl")
+def test_the_wheel_holds_the_benchmark_and_bench_mutants_reads_it_from_any_folder(tmp_path, wheel):
     with zipfile.ZipFile(wheel) as zf:
         for path in REPO_BENCHMARK.glob("*.toml"):
             assert zf.read(f"ast_toolkit/data/benchmarks/{path.name}") == path.read_bytes(), path.name

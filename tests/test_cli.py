@@ -1,5 +1,4 @@
 import os
-import shutil
 import subprocess
 import sys
 import tomllib
@@ -194,14 +193,7 @@ def test_the_installed_command_prints_one_line_errors(tmp_path):
     assert (out.returncode, out.stdout) == (0, f"ast-toolkit {__version__}\n")
 
 
-def test_the_wheel_holds_the_default_scenario_and_flies_it_from_any_folder(tmp_path):
-    src = tmp_path / "src"
-    shutil.copytree(ROOT / "ast_toolkit", src / "ast_toolkit", ignore=shutil.ignore_patterns("__pycache__"))
-    for name in ("pyproject.toml", "README.md"):
-        shutil.copy(ROOT / name, src / name)
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
-                    "-w", str(tmp_path / "whl"), str(src)], check=True, capture_output=True)
-    (wheel,) = (tmp_path / "whl").glob("ast_toolkit-*.whl")
+def test_the_wheel_holds_the_default_scenario_and_flies_it_from_any_folder(tmp_path, wheel):
     with zipfile.ZipFile(wheel) as zf:
         assert zf.read("ast_toolkit/data/a320_landing.toml").decode() == default_scenario_toml()
         zf.extractall(tmp_path / "site")

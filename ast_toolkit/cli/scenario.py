@@ -20,7 +20,7 @@ def scenario_init(
 ) -> None:
     """Write the documented default scenario: every key with its meaning, unit, range and default.
 
-    The text is generated from the scenario models (ast_toolkit/scenario.py), so it is also how the
+    The text is generated from the scenario models (ast_toolkit/scenario/models.py), so it is also how the
     repository's scenarios/a320_landing.toml and the packaged copy are regenerated after a key
     changes: ast-toolkit scenario init --force scenarios/a320_landing.toml ast_toolkit/data/a320_landing.toml
     """
