@@ -424,7 +424,7 @@ class Campaign:
         for o, f, desc, v in zip(outcomes, fitness, descs, verdicts, strict=True):
             self.rows.append(rf.EpisodeRow(episode_row(self.scenario, self.episode_columns, self.requirements.names, gen, o, f, desc, traces.get(o.index), v)))
             self._account(o)
-        self._update_best(candidates, specs, fitness, outcomes)
+        self.state.update_best(candidates, specs, fitness, outcomes)
         self.state.next_index += len(tasks)
         self.generations.append({
             "generation": str(gen),
@@ -457,24 +457,6 @@ class Campaign:
             if self.state.first_trip is None:
                 self.state.first_trip = {"episode": o.index, "episodes": self.state.episodes_used,
                                    "sim_seconds": self.state.sim_seconds_used, "time_s": trip.time_s}
-
-    def _update_best(self, candidates, specs, fitness, outcomes, keep: int = 10) -> None:
-        for cand, spec, f, o in zip(candidates, specs, fitness, outcomes, strict=True):
-            if f is None:
-                continue
-            entry = {"episode": o.index, "seed": o.seed, "fitness": f, "theta": cand.theta.tolist(),
-                     "policy": spec, "failures": o.episode.failures}
-            if cand.group is not None:
-                entry["group"] = cand.group
-            self.state.best.append(entry)
-        self.state.best.sort(key=lambda b: (-b["fitness"], b["episode"]))
-        # The ten best, then the best of each candidate group not among them.
-        kept, groups = self.state.best[:keep], {b.get("group") for b in self.state.best[:keep]}
-        for b in self.state.best[keep:]:
-            if b.get("group") is not None and b["group"] not in groups:
-                kept.append(b)
-                groups.add(b["group"])
-        self.state.best = kept
 
     def _save_traces(self, gen, outcomes, fitness, specs, descs, groups) -> dict[int, str]:
         """Trace files of this generation's chosen episodes (:class:`TraceChoice`): {episode index:

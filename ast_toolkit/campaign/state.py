@@ -85,6 +85,26 @@ class CampaignState:
             history_lines=int(ckpt.get("history_lines", 0)),
         )
 
+    def update_best(self, candidates: list, specs: list[dict[str, Any]], fitness: list[float | None],
+                    outcomes: list, keep: int = 10) -> None:
+        """Add a generation's valid candidates to :attr:`best` and keep the ``keep`` best, then the
+        best of each candidate group not among them (best.json)."""
+        for cand, spec, f, o in zip(candidates, specs, fitness, outcomes, strict=True):
+            if f is None:
+                continue
+            entry = {"episode": o.index, "seed": o.seed, "fitness": f, "theta": cand.theta.tolist(),
+                     "policy": spec, "failures": o.episode.failures}
+            if cand.group is not None:
+                entry["group"] = cand.group
+            self.best.append(entry)
+        self.best.sort(key=lambda b: (-b["fitness"], b["episode"]))
+        kept, groups = self.best[:keep], {b.get("group") for b in self.best[:keep]}
+        for b in self.best[keep:]:
+            if b.get("group") is not None and b["group"] not in groups:
+                kept.append(b)
+                groups.add(b["group"])
+        self.best = kept
+
     def run_counts(self) -> dict[str, Any]:
         """The counts run.json reports (episodes, simulated seconds, trips, failures, best d, first trip)."""
         return {"episodes": self.episodes_used, "sim_seconds": self.sim_seconds_used, "trips": self.trips,

@@ -15,7 +15,7 @@ import typing
 from typing import Any
 
 import annotated_types
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 from pydantic.fields import FieldInfo
 
 #: A scenario name is used in folder names (``runs/<name>-<agent>-seed<N>``): a slug, never a path.
@@ -93,3 +93,17 @@ def is_slug(field: FieldInfo) -> bool:
 def max_len(field: FieldInfo) -> int:
     """The most characters a string field takes."""
     return next(m.max_length for m in field.metadata if isinstance(m, annotated_types.MaxLen))
+
+
+def declared(default: Any = ..., description: str = "", *, note: str | None = None, example: Any = None,
+           shape: str | None = None, **constraints: Any) -> Any:
+    """A scenario key's declaration (a pydantic ``Field``) with its documentation: ``description`` (meaning and unit), ``note`` (what follows
+    the allowed values in the documented file), ``example`` (shown commented out when the
+    default is None) and ``shape`` (what a string with a pattern looks like, for error messages)."""
+    extra = {k: v for k, v in (("note", note), ("example", example), ("shape", shape)) if v is not None}
+    kwargs: dict[str, Any] = {"description": description, **constraints}
+    if extra:
+        kwargs["json_schema_extra"] = extra
+    if callable(default) and isinstance(default, type):
+        return Field(default_factory=default, **kwargs)
+    return Field(default, **kwargs)

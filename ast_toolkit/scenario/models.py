@@ -22,7 +22,6 @@ import tomli_w
 from pydantic import (
     BaseModel,
     ConfigDict,
-    Field,
     ValidationError,
     ValidationInfo,
     create_model,
@@ -36,6 +35,7 @@ from ast_toolkit.requirements import NAME_PATTERN, RequirementError
 from ast_toolkit.requirements import parse as parse_formula
 from ast_toolkit.scenario.errors import cross_key, requirement_error, validate
 from ast_toolkit.scenario.fields import SLUG_PATTERN
+from ast_toolkit.scenario.fields import declared as _field
 
 #: Aircraft whose approach configuration, trim and calibration this toolkit knows.
 KNOWN_AIRCRAFT = ("A320",)
@@ -77,20 +77,6 @@ def _check_params(value: Any, path: tuple[str, ...] = ()) -> None:
                 _control_free(node)
             except PydanticCustomError as err:
                 raise PydanticCustomError("params_value", err.message(), {"path": where, "value": node}) from None
-
-
-def _field(default: Any = ..., description: str = "", *, note: str | None = None, example: Any = None,
-           shape: str | None = None, **constraints: Any) -> Any:
-    """A field with its documentation: ``description`` (meaning and unit), ``note`` (what follows
-    the allowed values in the documented file), ``example`` (shown commented out when the
-    default is None) and ``shape`` (what a string with a pattern looks like, for error messages)."""
-    extra = {k: v for k, v in (("note", note), ("example", example), ("shape", shape)) if v is not None}
-    kwargs: dict[str, Any] = {"description": description, **constraints}
-    if extra:
-        kwargs["json_schema_extra"] = extra
-    if callable(default) and isinstance(default, type):
-        return Field(default_factory=default, **kwargs)
-    return Field(default, **kwargs)
 
 
 class _Section(BaseModel):
