@@ -150,7 +150,8 @@ class Campaign:
 
     @classmethod
     def start(cls, scenario: Scenario, run_dir: str | Path, evaluator: Evaluator | None = None) -> Campaign:
-        """A new campaign in ``run_dir`` (which must not hold a run already)."""
+        """A new campaign in ``run_dir``, which must not hold a run already, unless that run failed
+        (run.json's status) before its first generation: then its files are deleted first."""
         run_dir = Path(run_dir)
         camp = cls(scenario, run_dir, evaluator)
         if rf.holds_run(run_dir):

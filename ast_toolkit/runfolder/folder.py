@@ -48,8 +48,11 @@ def remove_run(run_dir: Path) -> None:
         (run_dir / name).unlink(missing_ok=True)
     remove_results(run_dir)
     traces = run_dir / TRACES_DIR
-    if traces.is_dir() and not traces.is_symlink() and not any(traces.iterdir()):
-        traces.rmdir()
+    if traces.is_dir() and not traces.is_symlink():
+        for trace in traces.glob("episode-*.mcap"):  # the traces of the generation it did not finish
+            trace.unlink()
+        if not any(traces.iterdir()):
+            traces.rmdir()
 
 
 def check_no_links(run_dir: Path) -> None:
