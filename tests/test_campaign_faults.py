@@ -142,6 +142,7 @@ def test_a_garbled_timing_file_does_not_stop_a_resume(run_copy):
     assert json.loads((run_copy / "timing.json").read_text())["wall_s"] > 0.0
 
 
+@pytest.mark.slow
 def test_a_run_stopped_in_its_first_generation_restarts_cleanly(tmp_path, one_generation):
     sc = _short(episodes=6)
     for case in ("checkpoint at the start", "no checkpoint at all"):
@@ -278,6 +279,7 @@ def test_the_checkpoint_stays_small_and_resume_cuts_the_history_back(tmp_path):
         assert (part / name).read_text() == (full / name).read_text(), name
 
 
+@pytest.mark.slow
 def test_record_traces_are_capped_by_campaign_max_record_traces(tmp_path):
     sc = _short(episodes=12, trace_records_only=False, traces_per_generation=3, max_failure_traces=0,
                 max_record_traces=4)
@@ -330,6 +332,7 @@ def test_without_a_terminal_progress_is_one_plain_line_per_generation(tmp_path):
     assert "eta 0:" in lines[0] and "eta -" in lines[1]
 
 
+@pytest.mark.slow
 def test_the_progress_counts_simulated_seconds_against_a_simulated_time_budget(tmp_path):
     scenario = tmp_path / "short.toml"
     scenario.write_text(_short(episodes=0, sim_seconds=60.0).to_toml())
@@ -357,6 +360,7 @@ def test_attackers_with_an_append_only_history_resume_exactly(tmp_path, agent, p
 # -- a campaign that fails before its first generation ----------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_campaign_that_fails_before_its_first_generation_leaves_a_folder_a_rerun_takes_over(tmp_path, monkeypatch):
     from ast_toolkit.agents.cmaes import CMAES
 

@@ -223,6 +223,7 @@ def test_a_short_campaign_on_the_default_scenario_trips_the_monitor(tmp_path):
     assert traced and replay_trace(read_trace(tmp_path / "run" / traced[0])).identical
 
 
+@pytest.mark.slow
 def test_a_resumed_campaign_asks_what_an_uninterrupted_one_asks(resumed_flies_the_whole):
     """The flights live in history.jsonl (append-only); the resumed archive is the same one."""
     def short(episodes):

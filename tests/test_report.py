@@ -465,6 +465,7 @@ def test_one_run_gives_one_row_and_its_own_clusters(run_dirs, tmp_path):
     assert {c["mechanism"] for c in clusters} == {f.mechanism for f in run.failures}
 
 
+@pytest.mark.slow
 def test_a_trip_inside_an_invalid_episode_is_not_counted(run_dirs, tmp_path):
     import csv
 

@@ -169,6 +169,7 @@ def test_checkpoints_round_trip_through_json_with_transitions(name):
         assert ma == mb
 
 
+@pytest.mark.slow
 def test_sac_learns_the_best_action_of_a_one_step_problem():
     # The RL counterpart of the registry's quadratic: reward -(a - TARGET)^2 per frame, gamma = 0 (a
     # contextual bandit); the actor's mean action must reach TARGET.

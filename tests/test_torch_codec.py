@@ -67,6 +67,7 @@ def test_an_older_versions_state_is_refused_with_one_clear_message(old):
         load_array(old)
 
 
+@pytest.mark.slow
 def test_resume_of_a_checkpoint_written_by_the_old_codec_is_one_error_line(tmp_path):
     params = {k: v for k, v in TINY.items() if k in SAC_KEYS}
     sc = _short(agent="sac", episodes=4, params=params, hidden=8)
