@@ -89,6 +89,7 @@ def test_default_entry_trips_with_its_attack():
 
 
 @pytest.mark.parametrize("kind", sorted(ATTACKS))
+@pytest.mark.slow
 def test_control_never_trips_under_the_scripted_attacks(kind):
     sc = SCENARIOS[CONTROL.name]
     ep = rollout(ATTACKS[kind](frame_s=sc.fcc.frame_s), sc, 0)
@@ -331,6 +332,7 @@ def test_the_package_ships_the_benchmark_and_the_repository_copy_is_identical():
     assert load_manifest(REPO_BENCHMARK / "mutants.toml").manifest == BENCH.manifest
 
 
+@pytest.mark.slow
 def test_the_wheel_holds_the_benchmark_and_bench_mutants_reads_it_from_any_folder(tmp_path, wheel):
     with zipfile.ZipFile(wheel) as zf:
         for path in REPO_BENCHMARK.glob("*.toml"):

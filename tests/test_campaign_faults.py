@@ -184,6 +184,7 @@ class FaultingEvaluator(SerialEvaluator):
         return out
 
 
+@pytest.mark.slow
 def test_an_invalid_episode_is_never_a_finding(tmp_path):
     # Random search on a short approach with a strong adversary (20 deg/s): every episode fails.
     sc = _short(agent="random", episodes=12, params={"population": 6}, policy="mlp", trace_records_only=False,

@@ -48,6 +48,7 @@ def test_unknown_attack_or_parameter_is_a_clear_error():
     assert "'speed'" in result.output and "freq_hz" in result.output
 
 
+@pytest.mark.slow
 def test_bench_sim_flies_the_packaged_scenario_from_any_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     result = runner.invoke(app, ["bench", "sim", "--episodes", "1", "--repeats", "1"])
@@ -193,6 +194,7 @@ def test_the_installed_command_prints_one_line_errors(tmp_path):
     assert (out.returncode, out.stdout) == (0, f"ast-toolkit {__version__}\n")
 
 
+@pytest.mark.slow
 def test_the_wheel_holds_the_default_scenario_and_flies_it_from_any_folder(tmp_path, wheel):
     with zipfile.ZipFile(wheel) as zf:
         assert zf.read("ast_toolkit/data/a320_landing.toml").decode() == default_scenario_toml()

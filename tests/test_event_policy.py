@@ -108,6 +108,7 @@ def test_phases_start_at_their_events_in_dispersed_episodes(scenario):
     assert abs(contacts[0] - contacts[1]) > 50  # the same phases at other times, more than 0.5 s apart
 
 
+@pytest.mark.slow
 def test_the_bounce_vector_flies_the_bounce_attack_and_trips_through_a_mode_mismatch(scenario):
     ep = rollout(event_policy(BOUNCE_THETA, frame_s=scenario.fcc.frame_s), scenario, 0)
     assert np.array_equal(ep.data, rollout(Bounce(frame_s=scenario.fcc.frame_s), scenario, 0).data)

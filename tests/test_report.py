@@ -454,6 +454,7 @@ def test_a_broken_run_folder_is_one_clear_message_and_exit_code_2(run_dirs, tmp_
     assert not (tmp_path / "r" / "index.html").exists()
 
 
+@pytest.mark.slow
 def test_one_run_gives_one_row_and_its_own_clusters(run_dirs, tmp_path):
     page = build_report([run_dirs[1]], tmp_path / "one")
     assert page.name == "index.html"

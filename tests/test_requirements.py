@@ -185,6 +185,7 @@ SHORT = {"name": "short", "aircraft": {"h_agl_ft": 200.0},
              {"name": "no_tail_strike", "formula": "always ((main_wow > 0.5) -> (theta_deg < 11.5))"}]}
 
 
+@pytest.mark.slow
 def test_a_robustness_campaign_writes_the_requirement_columns_and_failures(tmp_path):
     sc = scenario_from_dict(json.loads(json.dumps(SHORT)))
     out = tmp_path / "run"
