@@ -106,6 +106,6 @@ class CampaignState:
         self.best = kept
 
     def run_counts(self) -> dict[str, Any]:
-        """The counts run.json reports (episodes, simulated seconds, trips, failures, best d, first trip)."""
+        """run.json's episodes, sim_seconds, trips and failures, in the order run.json writes them."""
         return {"episodes": self.episodes_used, "sim_seconds": self.sim_seconds_used, "trips": self.trips,
                 "failures": self.failures}
