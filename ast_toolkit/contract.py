@@ -112,6 +112,11 @@ class Episode:
             oracles look last (its ``t_s`` is the end of the last frame), or None (no frame was
             flown, or a record from before it was kept). Requirements see it as a final sample
             (:mod:`ast_toolkit.requirements`).
+        trim_elevator_deg: the trim elevator both lanes started from (deg, JSBSim sign), or None
+            (no frame was flown, or a record from before it was kept); the attribution replays a lane
+            law other than the built-in one from it.
+        signals: the signals each lane's law exposes (:mod:`ast_toolkit.lanelaw`), frame by frame
+            after the lane's step: ``"<lane>.<name>"`` -> (T,) array (NaN where a law gave none).
     """
 
     seed: int
@@ -122,6 +127,8 @@ class Episode:
     touchdown: dict[str, float] | None
     bounces: int
     terminal: np.ndarray | None = None
+    trim_elevator_deg: float | None = None
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __getitem__(self, column: str) -> np.ndarray:
         """The (T,) array of one column, e.g. ``episode["d_deg"]``."""

@@ -164,7 +164,7 @@ def test_the_contract_imports_nothing_of_the_package_and_only_the_standard_libra
 #: shell, the attackers, which import no simulator); campaigns; the analysis of run folders;
 #: experiments over many campaigns; the command line.
 LAYERS = (
-    {"(root)", "contract", "fileio", "seeds"},  # (root): ast_toolkit/__init__.py, the version and the env id
+    {"(root)", "contract", "fileio", "seeds", "lanelaw"},  # (root): ast_toolkit/__init__.py, the version and the env id
     {"requirements"},
     {"scenario"},
     {"lanes", "policies", "runfolder"},
@@ -194,19 +194,25 @@ def test_every_package_imports_only_from_the_layers_below_it():
 
 
 def test_the_lane_law_and_the_attribution_sit_beside_the_contract_and_the_scenario():
-    # The lane law is pure: the simulator runs it and the attribution re-runs it offline, so neither
-    # it nor the attribution reaches the simulator (or JSBSim, which only sim/ imports).
+    # The lane laws are pure: the simulator runs them and the attribution re-runs them offline, so
+    # neither they nor the attribution reach the simulator (or JSBSim, which only sim/ imports).
     graph = import_graph()
-    assert graph["ast_toolkit.lanes"] == {"ast_toolkit.contract", "ast_toolkit.scenario"}
-    assert graph["ast_toolkit.measures.attribution"] == {"ast_toolkit.contract", "ast_toolkit.lanes",
-                                                         "ast_toolkit.scenario"}
+    assert graph["ast_toolkit.lanelaw"] == set()
+    assert graph["ast_toolkit.lanes.pitch"] == {"ast_toolkit", "ast_toolkit.contract", "ast_toolkit.scenario"}
+    assert graph["ast_toolkit.lanes"] <= {"ast_toolkit.lanelaw", "ast_toolkit.lanes.pitch", "ast_toolkit.lanes.fmu",
+                                          "ast_toolkit.scenario"}
+    replay = {"ast_toolkit.contract", "ast_toolkit.lanes", "ast_toolkit.lanelaw", "ast_toolkit.scenario",
+              "ast_toolkit.measures.causes", "ast_toolkit.measures.law_attribution"}
+    for name in ("attribution", "causes", "law_attribution"):
+        assert graph[f"ast_toolkit.measures.{name}"] <= replay, name
     assert "ast_toolkit.lanes" in graph["ast_toolkit.sim.core"]
     assert not any(m == "ast_toolkit.sim.fcc" for m in graph)
-    for path in (PACKAGE_ROOT / "lanes.py", PACKAGE_ROOT / "measures" / "attribution.py"):
+    for path in (PACKAGE_ROOT / "lanelaw.py", PACKAGE_ROOT / "lanes" / "__init__.py", PACKAGE_ROOT / "lanes" / "pitch.py",
+                 *(PACKAGE_ROOT / "measures" / f"{m}.py" for m in ("attribution", "causes", "law_attribution"))):
         tree = ast.parse(path.read_text())
         roots = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         roots |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
-        assert roots - {"numpy", "ast_toolkit"} <= set(sys.stdlib_module_names), (path.name, roots)
+        assert roots - {"numpy", "ast_toolkit", "pydantic"} <= set(sys.stdlib_module_names), (path.name, roots)
 
 
 def test_the_policies_depend_on_the_contract_the_file_codec_and_the_seed_streams_only():

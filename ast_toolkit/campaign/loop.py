@@ -49,6 +49,7 @@ from ast_toolkit.campaign.state import CampaignState
 from ast_toolkit.campaign.trace_choice import TraceChoice
 from ast_toolkit.evaluation.base import Evaluator, Outcome, Task
 from ast_toolkit.evaluation.local import make_evaluator
+from ast_toolkit.lanes import lane_laws
 from ast_toolkit.measures.behaviour import descriptors
 from ast_toolkit.measures.objectives import OBJECTIVES
 from ast_toolkit.policies.params import Parameterisation, parameterisation
@@ -265,6 +266,8 @@ class Campaign:
             "scenario": self.scenario.name,
             "run_dir": str(self.run_dir),  # as given to `run`: the report's commands work from there
             "versions": {"ast_toolkit": ast_toolkit.__version__, "jsbsim": jsbsim.__version__},
+            # What each lane ran: the law's name and version, or the FMU's model, GUID and SHA-256.
+            "lanes": {name: law.identity.to_dict() for name, law in lane_laws(self.scenario).items()},
             "generations": self.agent.generation,
             **self.state.run_counts(),
             "best_fitness": self.agent.best_fitness if math.isfinite(self.agent.best_fitness) else None,

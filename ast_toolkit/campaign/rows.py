@@ -62,6 +62,6 @@ def episode_row(sc: Scenario, columns: tuple[str, ...], requirement_names: tuple
         trip_s = None if trip is None else trip.time_s
         row.update(episode_fact_row(ep.__getitem__, trip_s, sc))
         # The trip's root cause, for a valid episode (an invalid one is no finding).
-        row.update(attribution_row(ep.__getitem__, trip_s if ep.valid else None, sc))
+        row.update(attribution_row(ep.__getitem__, trip_s if ep.valid else None, sc, ep.trim_elevator_deg))
     row.update(verdict_row(requirement_names, verdicts))
     return {k: fmt(row.get(k)) for k in columns}

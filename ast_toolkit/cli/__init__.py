@@ -30,6 +30,7 @@ from ast_toolkit.cli.report import report
 from ast_toolkit.cli.scenario import scenario_app
 from ast_toolkit.cli.simulate import simulate
 from ast_toolkit.cli.traces import replay, trace_cmd, view
+from ast_toolkit.lanelaw import LawError
 
 #: The command-line parser's exceptions (click's, or the copy of click that typer vendors). Only the
 #: names every typer of the pinned range has are used: ``UsageError`` there, ``Abort`` from typer itself.
@@ -54,6 +55,9 @@ class _Cli(typer.core.TyperGroup):
             where = err.ctx.command_path if err.ctx else "ast-toolkit"
             err_console.print(Text.assemble(("error: ", "bold red"), f"{err.format_message()} (see `{where} --help`)"),
                               highlight=False)
+            code = 2
+        except LawError as err:  # a lane law that cannot be built where no caller named the scenario file
+            err_console.print(Text.assemble(("error: ", "bold red"), str(err)), highlight=False)
             code = 2
         except typer.Abort:  # Ctrl-C or end of input at a prompt
             err_console.print("aborted")

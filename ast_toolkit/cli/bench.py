@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from ast_toolkit.cli.common import SCENARIO_HELP, UsageError, build_attack, console, fail, load
+from ast_toolkit.lanes import lane_laws
 
 bench_app = typer.Typer(help="Benchmarks (they print figures; they never fail on a timing).", no_args_is_help=True)
 
@@ -30,6 +31,39 @@ def bench_sim_cmd(
     console.print(f"raw JSBSim:        {b.raw_steps_per_s:12,.0f} steps/s")
     console.print(f"full environment:  {b.env_steps_per_s:12,.0f} steps/s  ({b.env_frames_per_s:,.0f} frames/s)")
     console.print(f"ratio (median of {repeats}): {b.ratio:.3f}   per repeat: {', '.join(f'{r:.3f}' for r in b.ratios)}")
+    if b.builtin_ratio is not None:
+        laws = "; ".join(law.describe() for law in lane_laws(sc).values())
+        console.print(f"lanes: {laws}", highlight=False, soft_wrap=True)
+        console.print(f"ratio on the built-in law, same repeats (median): {b.builtin_ratio:.3f}   per repeat: "
+                      f"{', '.join(f'{r:.3f}' for r in b.builtin_ratios)}")
+
+
+@bench_app.command("lanes")
+def bench_lanes_cmd(
+    scenario: Annotated[Path, typer.Argument(help="a scenario whose COM or MON runs a plug-in or an FMU")],
+    seed: Annotated[int, typer.Option(help="the episode seed")] = 0,
+) -> None:
+    """A scenario's lane laws against the built-in law: the nominal landing and the scripted attacks
+    bangbang, integrator and bounce, flown with the scenario's lanes, with no MON delay, and with both
+    lanes on the built-in law; d without delay, the largest order difference, bit-for-bit equality."""
+    sc = load(scenario)
+    if sc.fcc.com.builtin and sc.fcc.mon.builtin:
+        fail(f"{scenario}: both lanes run the built-in law: nothing to compare (name a law or an FMU in "
+             "[fcc.com] or [fcc.mon])")
+    from ast_toolkit.experiments.throughput import bench_lanes
+    from ast_toolkit.policies import NOMINAL
+    from ast_toolkit.policies.attacks import BangBang, Bounce, Integrator
+
+    for law in lane_laws(sc).values():
+        console.print(law.describe(), highlight=False, soft_wrap=True)
+    with console.status("flying ..."):
+        rows = bench_lanes(sc, {"nominal": NOMINAL, "bangbang": BangBang(frame_s=sc.fcc.frame_s),
+                                "integrator": Integrator(frame_s=sc.fcc.frame_s), "bounce": Bounce()}, seed=seed)
+    for r in rows:
+        console.print(f"{r.attack:10s} frames {r.frames[0]} vs {r.frames[1]} built-in; max d without delay "
+                      f"{r.max_d_no_delay_deg:.3g} deg; max |order - built-in| COM {r.max_order_diff_deg['com']:.3g}, "
+                      f"MON {r.max_order_diff_deg['mon']:.3g} deg; bit for bit: {'yes' if r.identical else 'no'}",
+                      highlight=False, soft_wrap=True)
 
 
 @bench_app.command("workers")

@@ -12,6 +12,8 @@ import typer
 from rich.console import Console
 from rich.text import Text
 
+from ast_toolkit.lanelaw import LawError
+from ast_toolkit.lanes import lane_laws
 from ast_toolkit.scenario import DEFAULT_SCENARIO_PATH, Scenario, ScenarioError, load_scenario
 
 #: SCENARIO when none is given: the documented default, shipped inside the package.
@@ -37,12 +39,20 @@ def warn(message: str) -> None:
 
 
 def load(path: Path | None) -> Scenario:
-    """The scenario at ``path`` (None: the packaged default); a scenario error exits with code 2."""
+    """The scenario at ``path`` (None: the packaged default), its lanes' laws built and checked; a
+    scenario error, or a lane law that cannot be built (not registered, refusing its parameters, an FMU
+    that does not fit), exits with code 2."""
+    where = DEFAULT_SCENARIO_PATH if path is None else path
     try:
-        return load_scenario(DEFAULT_SCENARIO_PATH if path is None else path)
+        scenario = load_scenario(where)
+        lane_laws(scenario)
     except ScenarioError as err:
         fail(str(err))
         raise  # unreachable
+    except LawError as err:
+        fail(f"{where}: {err}")
+        raise  # unreachable
+    return scenario
 
 
 def parse_param(item: str, what: str) -> tuple[str, bool | int | float | str | None]:
@@ -73,14 +83,17 @@ def parse_param(item: str, what: str) -> tuple[str, bool | int | float | str | N
 
 
 def preflight(sc: Scenario, where: Path) -> None:
-    """Before anything flies: the nominal start must trim (else UsageError naming the keys), and a
-    warning on stderr when the nominal approach cannot land within ``episode.max_time_s``."""
+    """Before anything flies: the nominal start must trim (else UsageError naming the keys), each
+    lane's law must compute a first frame (else UsageError naming the lane), and a warning on stderr
+    when the nominal approach cannot land within ``episode.max_time_s``."""
     from ast_toolkit.sim.aircraft import TrimError
     from ast_toolkit.sim.core import approach_time_warning, check_nominal_trim
+    from ast_toolkit.sim.preflight import check_lanes
 
     try:
         check_nominal_trim(sc)
-    except TrimError as err:
+        check_lanes(sc)
+    except (TrimError, LawError) as err:
         raise UsageError(f"{where}: {err}") from None
     warning = approach_time_warning(sc)
     if warning is not None:

@@ -42,9 +42,12 @@ def simulate(
     trip = ep.oracles["monitor_trip"]
     if trip is not None:
         ev = trip.evidence
+        gap = ev["integrator_gap_deg"]
+        modes = ("" if ev["com_mode"] is None and ev["mon_mode"] is None else
+                 f"; modes COM {ev['com_mode'] or 'not exposed'} / MON {ev['mon_mode'] or 'not exposed'}")
         console.print(
-            f"monitor trip: d = {ev['d_deg']:.3f} deg > {ev['threshold_deg']:g} deg for {ev['confirm_frames']} frames; "
-            f"modes COM {ev['com_mode']} / MON {ev['mon_mode']}; integrator gap {ev['integrator_gap_deg']:.3f} deg"
+            f"monitor trip: d = {ev['d_deg']:.3f} deg > {ev['threshold_deg']:g} deg for {ev['confirm_frames']} frames"
+            f"{modes}; integrator gap " + (f"{gap:.3f} deg" if gap == gap else "not exposed")
         )
 
 

@@ -38,6 +38,7 @@ from ast_toolkit.evaluation.base import (
     default_workers,
     run_task,
 )
+from ast_toolkit.lanes import fmu_payload, provide_fmu
 from ast_toolkit.scenario import Scenario, scenario_from_dict
 
 
@@ -81,7 +82,7 @@ def _die_with_parent() -> None:
             pass
 
 
-def _worker_main(conn: Connection, scenario_data: dict[str, Any]) -> None:
+def _worker_main(conn: Connection, scenario_data: dict[str, Any], fmus: dict[str, bytes]) -> None:
     """A worker process: one simulator, created now and reused; tasks in, outcomes out over ``conn``.
 
     Messages to the parent: ``("started", position, pid)`` when a task begins, ``("done", position,
@@ -92,6 +93,8 @@ def _worker_main(conn: Connection, scenario_data: dict[str, Any]) -> None:
     _die_with_parent()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the campaign's to handle, not the workers'
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    for digest, data in fmus.items():
+        provide_fmu(data, digest)
     scenario = scenario_from_dict(scenario_data, "<campaign scenario>")
     get_sim(scenario)  # the worker's one simulator, created now and reused
     pid = os.getpid()
@@ -141,12 +144,13 @@ class ProcessEvaluator:
         self.max_attempts = max_attempts
         self._ctx = multiprocessing.get_context("spawn")
         self._scenario_data = scenario.to_dict()
+        self._fmus = fmu_payload(scenario)  # the lanes' FMUs, by digest: workers need no shared files
         self._pool: list[_Worker] = []
         self.restarts = 0
 
     def _spawn(self) -> _Worker:
         parent, child = self._ctx.Pipe(duplex=True)
-        process = self._ctx.Process(target=_worker_main, args=(child, self._scenario_data), daemon=True)
+        process = self._ctx.Process(target=_worker_main, args=(child, self._scenario_data, self._fmus), daemon=True)
         process.start()
         child.close()
         return _Worker(process, parent)

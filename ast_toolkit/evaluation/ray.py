@@ -40,6 +40,7 @@ from ast_toolkit.evaluation.base import (
     default_workers,
     run_task,
 )
+from ast_toolkit.lanes import fmu_payload, provide_fmu
 from ast_toolkit.scenario import Scenario, scenario_from_dict
 
 #: The message for ``backend = "ray"`` without Ray installed.
@@ -97,9 +98,11 @@ class RolloutActor:
         scenario_data: the scenario as plain data (:meth:`Scenario.to_dict`).
     """
 
-    def __init__(self, scenario_data: dict[str, Any]):
+    def __init__(self, scenario_data: dict[str, Any], fmus: dict[str, bytes]):
         from ast_toolkit.sim.core import get_sim
 
+        for digest, data in fmus.items():  # checked against their digests before any lane is built
+            provide_fmu(data, digest)
         self.scenario = scenario_from_dict(scenario_data, "<campaign scenario>")
         get_sim(self.scenario)  # the actor's one simulator, created now and reused
 
@@ -141,6 +144,7 @@ class RayEvaluator:
         self.max_attempts = max_attempts
         self.restarts = 0
         self._scenario_data = scenario.to_dict()
+        self._fmus = fmu_payload(scenario)  # the lanes' FMUs, by digest: workers need no shared files
         self._actors: list[Any] = []
         ray = self._ray = _import_ray(local_only=address is None)
         self._owns_connection = not ray.is_initialized()
@@ -166,7 +170,7 @@ class RayEvaluator:
         self._actors = [self._new_actor() for _ in range(self.workers)]
 
     def _new_actor(self) -> Any:
-        return self._actor_class.remote(self._scenario_data)
+        return self._actor_class.remote(self._scenario_data, self._fmus)
 
     def _replace(self, slot: int) -> None:
         """Kill the actor of ``slot`` for good (it may be only unreachable) and start a fresh one."""

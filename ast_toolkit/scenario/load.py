@@ -4,10 +4,17 @@ Each step that can fail on a user's file raises :class:`~ast_toolkit.scenario.er
 naming it: a file that is missing or unreadable, bytes that are not UTF-8, text that is not TOML (or
 nests too deeply to parse), and a mapping the models refuse. Nothing in a scenario file is ever
 evaluated as code. Dotted-key updates of a loaded scenario are :meth:`Scenario.with_updates`.
+
+A lane's FMU (``[fcc.com] fmu`` or ``[fcc.mon] fmu``) is named relative to the scenario file: loading
+the file makes the path absolute and fills in ``fmu_sha256`` from the FMU's bytes (or checks it,
+where the file gives it), so the loaded scenario names exactly one FMU wherever it travels (a run
+folder, a trace, a worker). The FMU itself is checked when a lane is built from it
+(:mod:`ast_toolkit.lanes`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -21,8 +28,45 @@ def scenario_from_dict(data: dict[str, Any], source: str = "<scenario>") -> Scen
     return validate(Scenario, data, source)
 
 
-def scenario_from_bytes(raw: bytes, source: str = "<scenario>") -> Scenario:
-    """Parse and validate the bytes of a TOML scenario file; raise :class:`ScenarioError` naming ``source``."""
+def resolve_fmus(data: dict[str, Any], base_dir: Path, source: str) -> dict[str, Any]:
+    """``data`` with each lane's ``fmu`` made absolute against ``base_dir`` and its ``fmu_sha256``
+    filled in (or checked) from the file.
+
+    Raises:
+        ScenarioError: an FMU file that is missing or unreadable, or whose digest is not the one given.
+    """
+    fcc = data.get("fcc")
+    if not isinstance(fcc, dict):
+        return data
+    for lane in ("com", "mon"):
+        table = fcc.get(lane)
+        if not isinstance(table, dict) or not isinstance(table.get("fmu"), str) or not table["fmu"]:
+            continue
+        path = Path(table["fmu"])
+        if not path.is_absolute():
+            path = (base_dir / path).resolve()
+        key = f"fcc.{lane}.fmu"
+        try:
+            raw = path.read_bytes()
+        except FileNotFoundError:
+            raise ScenarioError(f"{source}: key {key!r}: value {table['fmu']!r}: FMU file not found ({path})") from None
+        except OSError as err:
+            raise ScenarioError(f"{source}: key {key!r}: value {table['fmu']!r}: cannot read the FMU "
+                                f"({err.strerror or err})") from None
+        digest = hashlib.sha256(raw).hexdigest()
+        given = table.get("fmu_sha256")
+        if isinstance(given, str) and given != digest:
+            raise ScenarioError(f"{source}: key 'fcc.{lane}.fmu_sha256': value {given!r}: the FMU {path} has "
+                                f"SHA-256 {digest}")
+        fcc[lane] = {**table, "fmu": str(path), "fmu_sha256": digest}
+    return data
+
+
+def scenario_from_bytes(raw: bytes, source: str = "<scenario>", base_dir: Path | None = None) -> Scenario:
+    """Parse and validate the bytes of a TOML scenario file; raise :class:`ScenarioError` naming ``source``.
+
+    ``base_dir`` is the folder relative FMU paths start from (:func:`resolve_fmus`); None leaves
+    them as they are."""
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as err:
@@ -35,6 +79,8 @@ def scenario_from_bytes(raw: bytes, source: str = "<scenario>") -> Scenario:
         raise ScenarioError(f"{source}: not valid TOML: arrays or tables nested too deeply") from None
     except Exception as err:  # noqa: BLE001 - any other parser failure is a bad file too
         raise ScenarioError(f"{source}: not valid TOML: {type(err).__name__}: {err}") from None
+    if base_dir is not None:
+        data = resolve_fmus(data, base_dir, source)
     return scenario_from_dict(data, source)
 
 
@@ -51,4 +97,4 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{path}: scenario file not found") from None
     except OSError as err:
         raise ScenarioError(f"{path}: cannot read scenario file ({err.strerror or err})") from None
-    return scenario_from_bytes(raw, str(path))
+    return scenario_from_bytes(raw, str(path), base_dir=path.parent)

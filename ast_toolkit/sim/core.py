@@ -2,8 +2,9 @@
 
 :class:`LandingSim` is stepped one 10 ms frame at a time with an adversary action; the gymnasium
 environment is a thin shell over it, and :func:`rollout` is the fast path campaigns use, on one
-simulator per scenario and process (:func:`get_sim`). No physics lives anywhere else; the lane law
-it runs is :mod:`ast_toolkit.lanes` (pure, so the attribution can re-run a lane offline), the
+simulator per scenario and process (:func:`get_sim`). No physics lives anywhere else; the lane laws
+it runs are the scenario's (:func:`ast_toolkit.lanes.lane_law`: the built-in pitch law, a plug-in or an
+FMU, each behind the contract of :mod:`ast_toolkit.lanelaw`, so the attribution can re-run a lane offline), the
 oracles it runs on every frame's state are :mod:`ast_toolkit.sim.oracles`, and the checks the CLI
 runs on a scenario before anything flies are :mod:`ast_toolkit.sim.preflight`.
 
@@ -29,7 +30,9 @@ Every frame integrates exactly ``substeps`` JSBSim steps, whatever the delay in 
 Invalid episodes: an episode the simulation cannot stand for ends with a ``sim_fault`` event whose
 evidence has ``reason`` and ``frame`` (the frame index): ``untrimmable`` (the dispersed start cannot
 be trimmed; the episode has no frame, frame 0), ``nonfinite_action`` (the adversary's action at that
-frame was NaN or infinite; the frame is not flown), ``nonfinite_state`` (the state after the frame
+frame was NaN or infinite; the frame is not flown), ``lane_fault`` (a lane's law could not compute
+the frame, :class:`~ast_toolkit.lanelaw.LaneFault`, or gave an order that is not finite on finite
+samples; evidence ``lane`` and ``message``; the frame is not recorded), ``nonfinite_state`` (the state after the frame
 is not finite) or ``divergence`` (height below -20 ft or pitch beyond 90 deg after the frame). Such an
 episode is never a finding (:attr:`~ast_toolkit.contract.Episode.valid` is False). An action
 that is not two numbers is a programming error: :meth:`LandingSim.step` raises ValueError.
@@ -54,7 +57,8 @@ from ast_toolkit.contract import (
     Event,
     Mode,
 )
-from ast_toolkit.lanes import Lane, Monitor
+from ast_toolkit.lanelaw import LaneFault
+from ast_toolkit.lanes import Monitor, lane_laws, mode_integrator, signal_reader
 from ast_toolkit.policies import Policy
 from ast_toolkit.scenario import Scenario
 from ast_toolkit.sim import properties as P
@@ -86,8 +90,18 @@ class LandingSim:
         self.frame_s = fcc.frame_s
         self.substeps = scenario.substeps
         self.dt_s = self.aircraft.dt_s
-        self.com = Lane(fcc.lane_params("com"), fcc.frame_s)
-        self.mon = Lane(fcc.lane_params("mon"), fcc.frame_s)
+        self.laws = lane_laws(scenario)
+        self.com = self.laws["com"].create()
+        self.mon = self.laws["mon"].create()
+        # Each lane's exposed signals, recorded every frame; the (mode, integrator) among them fill
+        # the lane's columns.
+        self._signal_names = {name: self.laws[name].signals for name in ("com", "mon")}
+        self._read_com, self._com_keys = signal_reader(self.com, self._signal_names["com"])
+        self._read_mon, self._mon_keys = signal_reader(self.mon, self._signal_names["mon"])
+        self._unexposed = -1 in self._com_keys + self._mon_keys  # a lane without its mode or integrator
+
+        self._com_order = self._mon_order = 0.0
+        self._com_state = self._mon_state = (0.0, 0.0)
         self.monitor = Monitor(scenario.monitor)
         self.operator = Operator(scenario.operator, fcc.frame_s)
         self.max_frames = int(math.ceil(scenario.episode.max_time_s / fcc.frame_s))
@@ -99,6 +113,8 @@ class LandingSim:
         scales["monitor_count"] = float(scenario.monitor.confirm_frames)
         self._obs_scale = np.array([scales[name] for name, _ in OBSERVATION])
         self._data = np.zeros((self.max_frames, len(COLUMNS)))
+        self._com_signals = np.zeros((self.max_frames, len(self._signal_names["com"])))
+        self._mon_signals = np.zeros((self.max_frames, len(self._signal_names["mon"])))
         self.frame = 0
         self.done = True
 
@@ -165,8 +181,17 @@ class LandingSim:
         self.trim = trim
         self.done = False
         self._throttle = trim.throttle
-        self.com.reset(trim.elevator_deg)
-        self.mon.reset(trim.elevator_deg)
+        for name, lane in (("com", self.com), ("mon", self.mon)):
+            try:
+                lane.reset(trim.elevator_deg)
+            except LaneFault as err:  # an FMU that refuses to initialise: an invalid episode of no frame
+                self.done = True
+                self._end_reason = "sim_fault"
+                self._event(0.0, "sim_fault", reason="lane_fault", frame=0, lane=name, message=str(err))
+                return np.zeros(OBS_DIM)
+        self._com_order = self._mon_order = trim.elevator_deg
+        self._com_state = mode_integrator(self._read_com(), self._com_keys)
+        self._mon_state = mode_integrator(self._read_mon(), self._mon_keys)
         self.monitor.reset()
         self.operator.reset(trim.theta_deg, trim.throttle, trim.vc_kts, self.aircraft.fdm[P.H_AGL_FT],
                             ac.glide_path_deg)
@@ -184,13 +209,16 @@ class LandingSim:
 
     def _observation(self) -> np.ndarray:
         s = self._state
-        com, mon = self.com, self.mon
+        (com_mode, com_int), (mon_mode, mon_int) = self._com_state, self._mon_state
         raw = np.array((
             s.h_agl_ft, s.hdot_fps, s.vc_kts, s.theta_deg, s.q_dps, s.alpha_deg, s.nz_g, s.main_wow, s.t_s,
-            com.order_deg, mon.order_deg, self._d, com.integrator_deg, mon.integrator_deg,
-            float(com.mode), float(mon.mode), float(self.monitor.count),
+            self._com_order, self._mon_order, self._d, com_int, mon_int, com_mode, mon_mode,
+            float(self.monitor.count),
         ))
-        return np.clip(raw / self._obs_scale, -OBS_CLIP, OBS_CLIP)
+        obs = raw / self._obs_scale
+        if self._unexposed:  # a signal a lane's law does not expose (NaN in the record) is 0 in the observation
+            obs[np.isnan(obs)] = 0.0
+        return np.clip(obs, -OBS_CLIP, OBS_CLIP)
 
     def _event(self, t_s: float, kind: str, **evidence) -> Event:
         ev = Event(t_s, kind, evidence)
@@ -241,11 +269,16 @@ class LandingSim:
         u_knot = u_adv if sc.adversary.mode == "replace" else u_op + u_adv
         u_prev = self._u_knot
 
-        modes_before = (self.com.mode, self.mon.mode)
+        modes_before = (self._com_state[0], self._mon_state[0])
 
         # COM at t_k.
         q_c, ra_c, strut_c = self._sensors
-        com_order = self.com.step(u_prev, q_c, ra_c, strut_c)
+        try:
+            com_order = self.com.step(u_prev, q_c, ra_c, strut_c)
+        except LaneFault as err:
+            return self._lane_fault(t_k, k, "com", str(err))
+        if not math.isfinite(com_order) and math.isfinite(u_prev + q_c + ra_c + strut_c):
+            return self._lane_fault(t_k, k, "com", f"order {com_order!r} deg is not finite")
         fdm[P.FCS_ELEVATOR_CMD_NORM] = self.aircraft.elevator_norm(com_order)
         if throttle != self._throttle:
             fdm["fcs/throttle-cmd-norm[0]"] = throttle
@@ -276,17 +309,27 @@ class LandingSim:
                 run()
             q_m, ra_m, strut_m = q_c, ra_c, strut_c
             u_m = u_prev
-        mon_order = self.mon.step(u_m, q_m, ra_m, strut_m)
+        try:
+            mon_order = self.mon.step(u_m, q_m, ra_m, strut_m)
+        except LaneFault as err:
+            return self._lane_fault(t_k, k, "mon", str(err))
+        if not math.isfinite(mon_order) and math.isfinite(u_m + q_m + ra_m + strut_m):
+            return self._lane_fault(t_k, k, "mon", f"order {mon_order!r} deg is not finite")
         d = abs(com_order - mon_order)
         monitor = self.monitor
         trip_now = monitor.update(d, k)
+        com_signals, mon_signals = self._read_com(), self._read_mon()
+        self._com_signals[k] = com_signals
+        self._mon_signals[k] = mon_signals
+        self._com_state = com_mode, com_int = mode_integrator(com_signals, self._com_keys)
+        self._mon_state = mon_mode, mon_int = mode_integrator(mon_signals, self._mon_keys)
+        self._com_order, self._mon_order = com_order, mon_order
 
         # Record frame k.
-        com, mon = self.com, self.mon
         self._data[k] = (
             *s, a_u, a_d, u_adv, u_op, u_prev, delay_s,
-            u_prev, q_c, ra_c, strut_c, float(com.mode), com.integrator_deg, com_order,
-            u_m, q_m, ra_m, strut_m, float(mon.mode), mon.integrator_deg, mon_order,
+            u_prev, q_c, ra_c, strut_c, com_mode, com_int, com_order,
+            u_m, q_m, ra_m, strut_m, mon_mode, mon_int, mon_order,
             d, float(monitor.count), 1.0 if monitor.tripped else 0.0,
         )
 
@@ -297,18 +340,19 @@ class LandingSim:
         self._state = new
         self._sensors = self._read_lane_sensors()
 
-        if modes_before[0] != com.mode:
-            self._event(t_k, "mode_com", mode=Mode(com.mode).name)
-        if modes_before[1] != mon.mode:
-            self._event(t_k, "mode_mon", mode=Mode(mon.mode).name)
+        # A law that does not expose its mode (NaN) has no mode events.
+        if modes_before[0] != com_mode and com_mode == com_mode:
+            self._event(t_k, "mode_com", mode=Mode(int(com_mode)).name)
+        if modes_before[1] != mon_mode and mon_mode == mon_mode:
+            self._event(t_k, "mode_mon", mode=Mode(int(mon_mode)).name)
         terminated = False
         if trip_now:
             c = sc.monitor.confirm_frames
             self._event(
                 t_k, "monitor_trip", d_deg=d, threshold_deg=sc.monitor.threshold_deg,
                 confirm_frames=c, first_frame_above=k - c + 1,
-                com_mode=Mode(com.mode).name, mon_mode=Mode(mon.mode).name,
-                integrator_gap_deg=abs(com.integrator_deg - mon.integrator_deg),
+                com_mode=_mode_name(com_mode), mon_mode=_mode_name(mon_mode),
+                integrator_gap_deg=abs(com_int - mon_int),
             )
             if sc.monitor.on_trip == "stop":
                 terminated = True
@@ -319,6 +363,13 @@ class LandingSim:
             truncated = True
         self.done = terminated or truncated
         return self._observation(), d, terminated, truncated
+
+    def _lane_fault(self, t_s: float, frame: int, lane: str, message: str) -> tuple[np.ndarray, float, bool, bool]:
+        """End the episode, invalid, at ``frame``: the lane's law could not compute it."""
+        self._event(t_s, "sim_fault", reason="lane_fault", frame=frame, lane=lane, message=message)
+        self._end_reason = "sim_fault"
+        self.done = True
+        return self._observation(), 0.0, True, False
 
     def _after_frame(self, prev: AircraftState, s: AircraftState, frame: int) -> bool:
         """The ground contacts, the ground spoilers and the oracles on the state ``s`` reached by
@@ -405,7 +456,16 @@ class LandingSim:
             touchdown=self._touchdown,
             bounces=self._bounces,
             terminal=np.array(self._state, dtype=np.float64) if self.frame > 0 else None,
+            trim_elevator_deg=self.trim.elevator_deg if self.frame > 0 else None,
+            signals={f"{lane}.{name}": values[: self.frame, i].copy()
+                     for lane, values in (("com", self._com_signals), ("mon", self._mon_signals))
+                     for i, name in enumerate(self._signal_names[lane])},
         )
+
+
+def _mode_name(mode: float) -> str | None:
+    """A recorded mode's name (None where the law does not expose its mode)."""
+    return Mode(int(mode)).name if mode == mode else None
 
 
 # -- the fast path: one simulator per scenario and process, and rollout ---------------------------

@@ -4,13 +4,17 @@
   names the scenario keys that set the start and, when the speed is too low, the lowest speed that
   trims (the trim envelope is on the documentation's model page, ``docs/model.md``);
 * :func:`approach_time_warning`: the nominal approach can touch down and roll out within
-  ``episode.max_time_s``.
+  ``episode.max_time_s``;
+* :func:`check_lanes`: each lane's law resets and computes a first frame (an FMU whose
+  initialisation or ``doStep`` fails is named before any campaign starts).
 """
 
 from __future__ import annotations
 
 import math
 
+from ast_toolkit.lanelaw import LaneFault, LawError
+from ast_toolkit.lanes import lane_laws
 from ast_toolkit.scenario import Scenario
 from ast_toolkit.sim.aircraft import TrimError, trim_approach
 
@@ -40,6 +44,31 @@ def check_nominal_trim(scenario: Scenario) -> None:
     else:
         hint = "see the trim envelope in docs/model.md (Aircraft and trim)"
     raise TrimError(f"the nominal approach cannot be trimmed with {keys}; {hint} ({failure})")
+
+
+def check_lanes(scenario: Scenario) -> None:
+    """Reset a new lane of each law and step it once on a level-flight sample (no set-point, no
+    pitch rate, 1000 ft, no strut compression).
+
+    Raises:
+        LawError: a lane's law fails to reset or to step, or its first order is not a finite
+            number; the message names the lane and the law's own message.
+    """
+    for name, law in lane_laws(scenario).items():
+        lane = law.create()
+        try:
+            lane.reset(0.0)
+            order = lane.step(0.0, 0.0, 1000.0, 0.0)
+        except LaneFault as err:
+            raise LawError(f"the {name.upper()} lane's law ({law.identity.describe()}) fails its first frame: "
+                           f"{err}") from None
+        finally:
+            close = getattr(lane, "close", None)
+            if callable(close):
+                close()
+        if not math.isfinite(order):
+            raise LawError(f"the {name.upper()} lane's law ({law.identity.describe()}) gives the order {order!r} deg "
+                           "on its first frame: an order is a finite number")
 
 
 def _lowest_trimmable_vc_kts(scenario: Scenario, tol_kts: float = 0.25) -> float | None:

@@ -18,6 +18,8 @@ import numpy as np
 
 from ast_toolkit.contract import COLUMNS, Episode, Event
 from ast_toolkit.fileio import json_default
+from ast_toolkit.lanelaw import LawError, LawIdentity
+from ast_toolkit.lanes import lane_law
 from ast_toolkit.policies import PolicySpecError, policy_from_spec
 from ast_toolkit.sim.core import rollout
 from ast_toolkit.traces import Trace, TraceError
@@ -28,8 +30,8 @@ class Difference:
     """Where a replay parts from the record.
 
     Attributes:
-        what: ``data`` (a value), ``frames`` (the episode length), ``columns`` (the column set) or
-            ``events``.
+        what: ``data`` (a value), ``frames`` (the episode length), ``columns`` (the column set),
+            ``events`` or ``signals`` (a lane law's exposed signal).
         where: a human description, e.g. ``frame 123 (t = 1.230 s), column d_deg``.
         recorded: the recorded value, as text.
         replayed: the replayed value, as text.
@@ -136,18 +138,67 @@ def compare_episode(
     return bool(d_identical), diffs
 
 
+def check_lane_laws(trace: Trace) -> None:
+    """Refuse to fly a trace again with lane laws other than those it records.
+
+    The built-in law is the same law in any version of the toolkit (a version change is a note of
+    the replay); a plug-in must be the same name and version, an FMU the same model, GUID and bytes.
+
+    Raises:
+        TraceError: a lane's law cannot be built here (a plug-in not installed, an FMU neither
+            attached nor on disk), or it is not the recorded one; one line naming the lane and both laws.
+    """
+    recorded = trace.lanes
+    for name in ("com", "mon"):
+        try:
+            here = lane_law(trace.scenario, name).identity
+        except LawError as err:
+            raise TraceError(f"{trace.path}: the {name.upper()} lane's law cannot be built here: {err}") from None
+        rec = recorded.get(name)
+        if not isinstance(rec, dict):
+            continue  # a trace that does not record its lanes flew the built-in law
+        try:
+            then = LawIdentity(**{k: str(rec.get(k, "")) for k in LawIdentity.__dataclass_fields__})
+        except TypeError:
+            raise TraceError(f"{trace.path}: metadata 'lanes' is not a lane-law identity") from None
+        same = (then.kind, then.name) == (here.kind, here.name) if here.kind == "builtin" else then.same_law(here)
+        if not same:
+            raise TraceError(f"{trace.path}: recorded with {name.upper()} running {then.describe()}; this scenario's "
+                             f"{name.upper()} runs {here.describe()} here: replay refused")
+
+
+def compare_signals(recorded: dict[str, np.ndarray], flown: dict[str, np.ndarray]) -> list[Difference]:
+    """The first difference between a trace's lane signals and a flown episode's, bit for bit (none
+    when the trace records none: older traces)."""
+    if not recorded:
+        return []
+    if sorted(recorded) != sorted(flown):
+        return [Difference("signals", "lane signals", ", ".join(sorted(recorded)), ", ".join(sorted(flown)))]
+    for key in sorted(recorded):
+        a, b = recorded[key], flown[key]
+        n = min(len(a), len(b))
+        differ = np.flatnonzero(np.ascontiguousarray(a[:n]).view(np.uint64) != np.ascontiguousarray(b[:n]).view(np.uint64))
+        if differ.size:
+            k = int(differ[0])
+            return [Difference("signals", f"frame {k}, signal {key}", _bits(float(a[k])), _bits(float(b[k])), frame=k)]
+    return []
+
+
 def replay_trace(trace: Trace) -> ReplayResult:
     """Fly the trace's episode again from its scenario, policy spec and seed, and compare.
 
     Raises:
-        TraceError: the policy spec names no policy this toolkit knows, or parameters it does not take.
+        TraceError: the policy spec names no policy this toolkit knows, or parameters it does not take;
+            a lane's law is not the recorded one (:func:`check_lane_laws`).
     """
     try:
         policy = policy_from_spec(trace.policy_spec)
     except PolicySpecError as err:
         raise TraceError(f"{trace.path}: attachment policy.json: {err}") from None
+    check_lane_laws(trace)
     episode = rollout(policy, trace.scenario, trace.seed)
     d_identical, diffs = compare_episode(trace.columns, trace.data, trace.events, episode)
+    diffs += compare_signals(trace.signals, episode.signals)
     notes = []
     if diffs:
         import jsbsim

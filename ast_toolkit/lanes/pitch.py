@@ -1,8 +1,12 @@
-"""The flight-control computer: one lane of the pitch-rate law, and the COM/MON monitor.
+"""The built-in pitch law (one lane of the pitch-rate law, registered as the lane law ``pitch``) and
+the COM/MON monitor.
 
 Pure Python on the contract and the scenario (no simulator, no JSBSim): the simulator
 (:mod:`ast_toolkit.sim.core`) runs it every frame, and the root-cause attribution
 (:mod:`ast_toolkit.measures.attribution`) re-runs it offline on an episode's recorded samples, bit for bit.
+It follows the lane-law contract (:mod:`ast_toolkit.lanelaw`) with all its capabilities: it exposes
+its mode, integrator, flare bias, flare time and debounce counts, snapshots and restores its state,
+and runs a forced mode sequence.
 
 Each lane runs every frame on its *own samples* of the pilot's pitch-rate set-point and of the
 sensors (COM at t, MON at t + dt). The law, in nose-up degrees of elevator order::
@@ -32,9 +36,17 @@ different instants can disagree on GROUND for many frames, and their integrators
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
+from typing import Any
 
+import ast_toolkit
 from ast_toolkit.contract import Mode
 from ast_toolkit.scenario import LaneParams, MonitorConfig
+
+#: The state :meth:`Lane.snapshot` captures, attribute by attribute (the mode, the integrator and the
+#: last order in deg, the flare bias in deg, the flare time in s, the frames with and without weight
+#: on wheels).
+STATE = ("mode", "integrator_deg", "order_deg", "bias_deg", "flare_time_s", "wow_frames", "air_frames")
 
 
 class Lane:
@@ -47,7 +59,7 @@ class Lane:
 
     __slots__ = (
         "p", "frame_s", "mode", "integrator_deg", "order_deg", "bias_deg", "flare_time_s",
-        "wow_frames", "air_frames", "_washout", "_rate_step", "_ki", "_ki_flare",
+        "wow_frames", "air_frames", "_washout", "_rate_step", "_ki", "_ki_flare", "forced",
     )
 
     def __init__(self, params: LaneParams, frame_s: float):
@@ -57,10 +69,13 @@ class Lane:
         self._rate_step = params.rate_limit_dps * frame_s
         self._ki = params.ki * frame_s
         self._ki_flare = params.ki_flare * frame_s
+        self.forced: Mode | None = None
         self.reset(0.0)
 
     def reset(self, trim_order_deg: float) -> None:
-        """Start in FLIGHT, holding the trim elevator ``trim_order_deg`` (deg, JSBSim sign)."""
+        """Start in FLIGHT, holding the trim elevator ``trim_order_deg`` (deg, JSBSim sign), on the
+        mode logic (a forced mode ends)."""
+        self.forced = None
         self.mode = Mode.FLIGHT
         self.integrator_deg = -trim_order_deg
         self.order_deg = trim_order_deg
@@ -68,6 +83,28 @@ class Lane:
         self.flare_time_s = 0.0
         self.wow_frames = 0
         self.air_frames = 0
+
+    def observe(self) -> dict[str, float]:
+        """The exposed signals: ``mode``, ``integrator_deg``, ``bias_deg`` (the flare bias now),
+        ``flare_time_s``, ``wow_frames`` and ``air_frames``."""
+        return {"mode": float(self.mode), "integrator_deg": self.integrator_deg, "bias_deg": self.bias_deg,
+                "flare_time_s": self.flare_time_s, "wow_frames": float(self.wow_frames),
+                "air_frames": float(self.air_frames)}
+
+    def snapshot(self) -> tuple:
+        """The lane's state (:data:`STATE`), to :meth:`restore` later."""
+        return tuple(getattr(self, n) for n in STATE)
+
+    def restore(self, state: tuple) -> None:
+        """Put back a state :meth:`snapshot` took."""
+        for name, value in zip(STATE, state, strict=True):
+            setattr(self, name, value)
+
+    def force_mode(self, mode: int | None) -> None:
+        """From the next frame on, run in ``mode`` instead of the mode logic (None: the mode logic),
+        with the mode changes' own resets: the flare time at FLARE entry, the bias at FLARE exit.
+        The debounce counts go on counting."""
+        self.forced = None if mode is None else Mode(mode)
 
     def _update_mode(self, ra_ft: float, wow: bool) -> None:
         p = self.p
@@ -78,6 +115,14 @@ class Lane:
             self.air_frames += 1
             self.wow_frames = 0
         mode = self.mode
+        if self.forced is not None:
+            new = self.forced
+            if mode == Mode.FLIGHT and new == Mode.FLARE:
+                self.flare_time_s = 0.0
+            elif mode == Mode.FLARE and new == Mode.FLIGHT:
+                self.bias_deg = 0.0
+            self.mode = new
+            return
         if mode == Mode.GROUND:
             if self.air_frames >= p.air_debounce_frames:
                 self.mode = Mode.FLARE
@@ -140,6 +185,31 @@ class Lane:
             order = prev - step
         self.order_deg = order
         return order
+
+
+class PitchLaw:
+    """The built-in law as a lane-law plug-in (entry point ``pitch``): its parameters are
+    :class:`~ast_toolkit.scenario.LaneParams`, the keys of ``[fcc.lane]``."""
+
+    version = ast_toolkit.__version__
+
+    def validate(self, params: Mapping[str, Any]) -> dict[str, Any]:
+        """The resolved parameters; raise ValueError naming a bad key."""
+        from pydantic import ValidationError
+
+        try:
+            return LaneParams.model_validate(dict(params)).model_dump()
+        except ValidationError as err:
+            first = err.errors()[0]
+            where = ".".join(str(x) for x in first["loc"]) or "(table)"
+            raise ValueError(f"key {where!r}: {first['msg']}") from None
+
+    def create(self, params: Mapping[str, Any], frame_s: float) -> Lane:
+        return Lane(LaneParams.model_validate(dict(params)), frame_s)
+
+
+#: The entry point's object.
+PITCH_LAW = PitchLaw()
 
 
 class Monitor:
