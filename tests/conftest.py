@@ -30,6 +30,20 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SCENARIO = ROOT / "scenarios" / "a320_landing.toml"
 
 
+#: The example FMUs the committed scenarios name (scenarios/a320_landing_fmu.toml, scenarios/fmu_defects/).
+EXAMPLE_FMUS = ("fmi2", "debounce_gt")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def example_fmus() -> dict[str, Path]:
+    """The example FMUs built where the committed scenarios name them (examples/fmu_pitch_law/build/,
+    as its documented command builds them; CI builds them too): a test run from a clean checkout
+    finds them. Built once a session; the same sources give the same bytes."""
+    from .fmu_build import build_fmus
+
+    return build_fmus(ROOT / "examples" / "fmu_pitch_law" / "build", EXAMPLE_FMUS)
+
+
 @pytest.fixture(scope="session")
 def scenario() -> Scenario:
     return load_scenario(DEFAULT_SCENARIO)
