@@ -124,7 +124,7 @@ def test_channels_are_protobuf_with_schemas_and_simulated_time(integrator_trace,
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
         topics = {ch.topic: ch for ch in summary.channels.values()}
-        assert set(topics) == {"/frame", "/events", "/log"}
+        assert set(topics) == {"/frame", "/events", "/log", "/fcc/signals"}
         for ch in summary.channels.values():
             schema = summary.schemas[ch.schema_id]
             assert ch.message_encoding == "protobuf" and schema.encoding == "protobuf"
@@ -134,6 +134,14 @@ def test_channels_are_protobuf_with_schemas_and_simulated_time(integrator_trace,
         assert topics["/frame"].metadata["ast_toolkit.columns"] == ",".join(FRAME_COLUMNS)
         assert summary.statistics.channel_message_counts[topics["/frame"].id] == integrator.frames
         assert summary.schemas[topics["/log"].schema_id].name == "foxglove.Log"
+        # The lanes' exposed signals, read by the MCAP library's own protobuf decoder: /fcc/signals.mon.bias_deg.
+        assert json.loads(topics["/fcc/signals"].metadata["ast_toolkit.signals"]) == {
+            "com": ["mode", "integrator_deg", "bias_deg", "flare_time_s", "wow_frames", "air_frames"],
+            "mon": ["mode", "integrator_deg", "bias_deg", "flare_time_s", "wow_frames", "air_frames"]}
+        signals = [(m.sequence, decoded) for _, _, m, decoded in reader.iter_decoded_messages(topics=["/fcc/signals"])]
+        assert [k for k, _ in signals] == list(range(integrator.frames))
+        assert [s.mon.integrator_deg for _, s in signals] == integrator["mon_integrator_deg"].tolist()
+        assert [s.com.air_frames for _, s in signals] == integrator.signals["com.air_frames"].tolist()
 
         d, order, lanes = [], [], set()
         for _, channel, message, decoded in reader.iter_decoded_messages(topics=["/frame", "/log"]):

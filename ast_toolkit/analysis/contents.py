@@ -48,6 +48,9 @@ from ast_toolkit.analysis.figures import (
 )
 from ast_toolkit.analysis.rundata import UNKNOWN, RunData
 from ast_toolkit.contract import ORACLES
+from ast_toolkit.lanelaw import LawError, LawIdentity
+from ast_toolkit.lanes import lane_laws
+from ast_toolkit.measures.attribution import factors_available
 from ast_toolkit.requirements import rho_column, time_column
 from ast_toolkit.traces import Trace
 
@@ -104,6 +107,33 @@ def _first(run: RunData, oracles: tuple[str, ...]) -> tuple[int | None, float | 
     return None, None
 
 
+def _lanes(r: RunData) -> dict[str, str]:
+    """What each lane ran (from run.json; a folder that does not record it flew the built-in law) and
+    the factors the attribution evaluates for those laws."""
+    recorded = r.info.get("lanes") if isinstance(r.info.get("lanes"), dict) else {}
+    out = {}
+    for name in ("com", "mon"):
+        rec = recorded.get(name)
+        try:
+            out[f"{name}_law"] = LawIdentity(**{k: str(rec.get(k, "")) for k in LawIdentity.__dataclass_fields__}
+                                             ).describe() if isinstance(rec, dict) else "built-in law pitch"
+        except TypeError:
+            out[f"{name}_law"] = "unrecorded"
+    try:
+        done, skipped = factors_available(r.scenario)
+        laws = lane_laws(r.scenario)
+    except LawError as err:
+        out["factors"], out["factors_skipped"] = "", f"the lanes' laws cannot be built here: {err}"
+        out["com_signals"] = out["mon_signals"] = ""
+        return out
+    for name in ("com", "mon"):
+        out[f"{name}_signals"] = ", ".join(laws[name].signals)
+    label = {"param:*": "parameters"}
+    out["factors"] = ", ".join(label.get(f, f) for f in done)
+    out["factors_skipped"] = "; ".join(f"{label.get(f, f)}: {why}" for f, why in skipped.items())
+    return out
+
+
 def _overview(r: RunData) -> dict[str, Any]:
     # A failure oracle counts in valid episodes only (an invalid episode is never a finding);
     # sim_fault counts the invalid ones.
@@ -124,6 +154,7 @@ def _overview(r: RunData) -> dict[str, Any]:
         "failing_episodes": len({f.episode for f in r.failures}),
         "invalid_episodes": sum(1 for x in r.rows if not x.valid),
         "traces": len(r.traces), "trip_facts_in_table": r.has_facts,
+        **_lanes(r),
         **{f"n_{o}": c for o, c in counts.items()},
     }
 

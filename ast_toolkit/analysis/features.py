@@ -49,7 +49,8 @@ def action_spectrum(u: np.ndarray, frame_s: float) -> np.ndarray:
 
 
 def top_states(trace: Trace, n: int = TOP_STATES) -> np.ndarray:
-    """The STATE_FEATURES at the n frames of largest d, (n, features)."""
+    """The STATE_FEATURES at the n frames of largest d, (n, features); a lane's mode or integrator
+    that its law does not expose (NaN in the record) is 0."""
     d = trace["d_deg"]
     k = np.argsort(-d, kind="stable")[:n]
     cols = []
@@ -58,7 +59,7 @@ def top_states(trace: Trace, n: int = TOP_STATES) -> np.ndarray:
             cols.append(np.abs(trace["com_integrator_deg"] - trace["mon_integrator_deg"])[k])
         else:
             cols.append(trace[name][k])
-    return np.stack(cols, axis=1)
+    return np.nan_to_num(np.stack(cols, axis=1), nan=0.0)
 
 
 def pca_2d(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

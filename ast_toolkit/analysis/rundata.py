@@ -224,7 +224,7 @@ def load_run(path: str | Path) -> RunData:
             raise ReportError(str(err)) from None
         run.traces.append(trace)
         if any(v is not None for k, v in trace.summary["oracles"].items() if k != "sim_fault"):
-            finding = classify(trace.__getitem__, trace.events, scenario)
+            finding = classify(trace.__getitem__, trace.events, scenario, trace.trim_elevator_deg)
             run.findings[str(trace.path)] = by_rel[rel] = finding
     for named in name_failures(rows, scenario, by_rel.get):
         row, finding = named.row, named.finding

@@ -184,7 +184,12 @@ def _tested(report: Report) -> Table:
         (text(o["run_dir"]), text(o["agent"]), text(o["policy"]), text(o["seed"]),
          text(f"{o['episodes']} ({_budget_text(r.info['budget'])})"), text(_fmt(float(o["sim_seconds"]), 0)),
          text(o["traces"]), text(o["toolkit"]), text(o["jsbsim"]))
-        for o, r in zip(report.overview, report.runs, strict=True)))
+        for o, r in zip(report.overview, report.runs, strict=True)),
+        notes=tuple((text(f"{o['run_dir']}: COM runs {o['com_law']} (exposing {o['com_signals'] or 'nothing'}), "
+                          f"MON runs {o['mon_law']} (exposing {o['mon_signals'] or 'nothing'}); a trip's attribution "
+                          f"evaluates {o['factors'] or 'no factor'}"
+                          + (f" (not: {o['factors_skipped']})" if o["factors_skipped"] else "") + "."),)
+                    for o in report.overview))
 
 
 def _found(report: Report) -> Table:

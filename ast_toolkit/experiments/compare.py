@@ -130,7 +130,7 @@ def run_findings(run_dir: Path) -> list[Finding]:
             tr = read_trace(run_dir / rel)
         except TraceError:
             return None
-        return classify(tr.__getitem__, tr.events, scenario)
+        return classify(tr.__getitem__, tr.events, scenario, tr.trim_elevator_deg)
 
     named = name_failures(read_episodes(run_dir)[0], scenario, from_trace)
     return [n.finding for n in named if n.finding is not None]

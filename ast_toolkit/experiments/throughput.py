@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ast_toolkit.policies import Policy
-from ast_toolkit.scenario import Scenario
+from ast_toolkit.scenario import Scenario, scenario_from_dict
 from ast_toolkit.sim.aircraft import Aircraft
 from ast_toolkit.sim.core import rollout
 from ast_toolkit.traces import read_trace, write_trace
@@ -31,6 +31,9 @@ class SimBench:
         raw_steps_per_s: ``FGFDMExec.run()`` calls per wall second on the trimmed aircraft alone.
         ratio: env_steps_per_s / raw_steps_per_s (1.0 = our code costs nothing).
         ratios: the per-repeat ratios, each measured side by side.
+        builtin_ratio: for a scenario whose lanes run other laws (plug-ins, FMUs), the same ratio
+            with both lanes on the built-in law, measured in the same repeats; None otherwise.
+        builtin_ratios: its per-repeat values.
     """
 
     env_steps_per_s: float
@@ -38,6 +41,19 @@ class SimBench:
     raw_steps_per_s: float
     ratio: float
     ratios: tuple[float, ...]
+    builtin_ratio: float | None = None
+    builtin_ratios: tuple[float, ...] = ()
+
+
+def builtin_lanes(scenario: Scenario) -> Scenario | None:
+    """The scenario with both lanes on the built-in law (its ``[fcc.lane]``), or None when they are."""
+    if scenario.fcc.com.builtin and scenario.fcc.mon.builtin:
+        return None
+    data = scenario.to_dict()
+    for lane in ("com", "mon"):
+        table = getattr(scenario.fcc, lane)
+        data["fcc"][lane] = {} if not table.builtin else data["fcc"].get(lane, {})
+    return scenario_from_dict(data, "<the scenario on the built-in law>")
 
 
 def _raw_steps_per_s(scenario: Scenario, steps: int) -> float:
@@ -52,10 +68,20 @@ def _raw_steps_per_s(scenario: Scenario, steps: int) -> float:
 
 
 def bench_sim(scenario: Scenario, policy: Policy, episodes: int = 2, repeats: int = 3) -> SimBench:
-    """Measure, alternating in one process, full rollouts and raw JSBSim stepping ``repeats`` times."""
+    """Measure, alternating in one process, full rollouts and raw JSBSim stepping ``repeats`` times
+    (and, for lanes on other laws than the built-in one, the same rollouts on the built-in law)."""
     rollout(policy, scenario, 0)  # warm: trim and executive creation outside the timing
+    baseline = builtin_lanes(scenario)
+    builtin_ratios = []
+    if baseline is not None:
+        rollout(policy, baseline, 0)
     env_rates, frame_rates, raw_rates, ratios = [], [], [], []
     for r in range(repeats):
+        if baseline is not None:
+            t0 = time.perf_counter()
+            frames = sum(rollout(policy, baseline, r * episodes + i).frames for i in range(episodes))
+            wall = time.perf_counter() - t0
+            builtin_steps = frames * baseline.substeps / wall
         t0 = time.perf_counter()
         frames = sum(rollout(policy, scenario, r * episodes + i).frames for i in range(episodes))
         wall = time.perf_counter() - t0
@@ -65,13 +91,64 @@ def bench_sim(scenario: Scenario, policy: Policy, episodes: int = 2, repeats: in
         frame_rates.append(frames / wall)
         raw_rates.append(raw)
         ratios.append(env_steps / raw)
+        if baseline is not None:
+            builtin_ratios.append(builtin_steps / raw)
     return SimBench(
         env_steps_per_s=statistics.median(env_rates),
         env_frames_per_s=statistics.median(frame_rates),
         raw_steps_per_s=statistics.median(raw_rates),
         ratio=statistics.median(ratios),
         ratios=tuple(ratios),
+        builtin_ratio=statistics.median(builtin_ratios) if builtin_ratios else None,
+        builtin_ratios=tuple(builtin_ratios),
     )
+
+
+@dataclass(frozen=True)
+class LaneEquivalence:
+    """One episode of a scenario whose lanes run other laws, against the same episode on the built-in law.
+
+    Attributes:
+        attack: the policy flown (``nominal`` or a scripted attack's kind).
+        frames: the frames flown with the scenario's lanes, and with the built-in law.
+        max_d_no_delay_deg: the largest d with the scenario's lanes and no MON delay (0 for two
+            implementations of one law).
+        max_order_diff_deg: for each lane, the largest |order - built-in order| over the common frames.
+        identical: every column of every frame, and every event, equal bit for bit.
+    """
+
+    attack: str
+    frames: tuple[int, int]
+    max_d_no_delay_deg: float
+    max_order_diff_deg: dict[str, float]
+    identical: bool
+
+
+def bench_lanes(scenario: Scenario, attacks: dict[str, Policy], seed: int = 0) -> list[LaneEquivalence]:
+    """Fly each of ``attacks`` with the scenario's lanes, with no MON delay, and on the built-in law
+    (:func:`builtin_lanes`), and compare.
+
+    Raises:
+        ValueError: both lanes already run the built-in law.
+    """
+    import numpy as np
+
+    baseline = builtin_lanes(scenario)
+    if baseline is None:
+        raise ValueError("both lanes run the built-in law: nothing to compare")
+    nodelay = scenario.with_updates({"fcc.max_delay_s": 0.0})
+    out = []
+    for name, policy in attacks.items():
+        flown, ref, still = rollout(policy, scenario, seed), rollout(policy, baseline, seed), rollout(policy, nodelay, seed)
+        n = min(flown.frames, ref.frames)
+        diffs = {lane: float(np.max(np.abs(flown[f"{lane}_order_deg"][:n] - ref[f"{lane}_order_deg"][:n]), initial=0.0))
+                 for lane in ("com", "mon")}
+        same = (flown.frames == ref.frames and bool(np.array_equal(flown.data.view(np.uint64), ref.data.view(np.uint64)))
+                and [(e.time_s, e.kind, e.evidence) for e in flown.events] == [(e.time_s, e.kind, e.evidence)
+                                                                               for e in ref.events])
+        out.append(LaneEquivalence(name, (flown.frames, ref.frames), float(np.max(still["d_deg"], initial=0.0)),
+                                   diffs, same))
+    return out
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,10 @@ skew on the proportional path); ``state:integrator`` -> ``integrator drift``; ``
 blamed: either lane's value may be the defect, and the cause text gives both); a top share
 below :data:`MIN_SHARE` -> ``other``.
 
+**A lane law other than the built-in one** (a plug-in or an FMU) is replayed through the lane-law
+contract alone: :mod:`ast_toolkit.measures.law_attribution`, which :func:`attribute` picks by the
+scenario's lanes. The causes, their ranking and the mechanisms are :mod:`ast_toolkit.measures.causes`.
+
 Cost: the replay is 2 x (trip frame) lane steps and each parameter factor one more MON replay up
 to the trip; the counterfactuals over W are a few dozen steps each. Measured (best of 7, on 2
 shared cores): 29 ms for a trip at 73.7 s (7,369 frames), 35 ms with one parameter factor, 2 ms for
@@ -60,32 +64,36 @@ a trip at 4.4 s.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
 from ast_toolkit.contract import Mode
 from ast_toolkit.lanes import Lane
+from ast_toolkit.measures.causes import (  # noqa: F401 - the attribution's names, importable from here
+    BOUNCE,
+    DISSIMILAR,
+    FACTORS,
+    HIGH_FREQUENCY,
+    INTEGRATOR,
+    LAW_FACTORS,
+    MIN_SHARE,
+    OTHER,
+    SAMPLES,
+    TEXT_CAUSES,
+    TIE_SHARE,
+    Attribution,
+    Cause,
+    ReplayMismatch,
+    finish,
+    fmt,
+    mechanism_of,
+    pct,
+    rank,
+    trip_window,
+)
+from ast_toolkit.measures.law_attribution import attribute_laws, factors_available  # noqa: F401
 from ast_toolkit.scenario import LaneParams, Scenario
-
-BOUNCE = "landing bounce / mode mismatch"
-HIGH_FREQUENCY = "high-frequency input"
-INTEGRATOR = "integrator drift"
-OTHER = "other"
-#: The prefix of a parameter factor's mechanism: ``dissimilar lanes: <name>``.
-DISSIMILAR = "dissimilar lanes"
-
-#: A top cause removing less than this share of d names no mechanism (``other``).
-MIN_SHARE = 0.25
-#: Factors within this share of the largest are a near tie, broken by causal order.
-TIE_SHARE = 0.10
-#: The proximate factors, in causal order (the parameter factors come before all of them).
-FACTORS = ("sample:wow", "sample:u", "sample:q", "modes", "state:integrator")
-#: Causes the one-line text names at most.
-TEXT_CAUSES = 3
-
-_SAMPLES = ("u_dps", "q_dps", "ra_ft", "strut_ft")
 
 
 class LaneState(NamedTuple):
@@ -102,77 +110,6 @@ class LaneState(NamedTuple):
     air_frames: int
 
 
-class ReplayMismatch(ValueError):
-    """Re-running a lane on its recorded samples does not give its recorded orders: the episode's
-    columns do not belong to this scenario (another lane law or parameters, or an altered column)."""
-
-
-@dataclass(frozen=True)
-class Cause:
-    """One factor's counterfactual.
-
-    Attributes:
-        key: the factor (``sample:u``, ``sample:q``, ``sample:wow``, ``state:integrator``,
-            ``modes``, ``param:<name>``).
-        share: the fraction of d over the window it removes, in [0, 1].
-        label: what differed, in words, with the share (``MON rate_limit_dps 150 vs COM 2000: 81 %
-            of d``).
-        frames: the window's frames on which the factor differed between the lanes (a parameter,
-            an integrator state: every frame of the window).
-    """
-
-    key: str
-    share: float
-    label: str
-    frames: int
-
-
-@dataclass(frozen=True)
-class Attribution:
-    """The trip's causes, ranked (see the module docstring).
-
-    Attributes:
-        causes: every factor, the top cause first, then by share.
-        mechanism: the top cause's mechanism name.
-        cause: the top cause's key.
-        text: one line, the top causes with their shares.
-        window: (first, last) frame index of the window.
-        d_sum_deg: the sum of d over the window, deg.
-    """
-
-    causes: tuple[Cause, ...]
-    mechanism: str
-    cause: str
-    text: str
-    window: tuple[int, int]
-    d_sum_deg: float
-
-
-def mechanism_of(key: str, share: float = 1.0) -> str:
-    """The mechanism a top cause ``key`` with ``share`` names."""
-    if share < MIN_SHARE:
-        return OTHER
-    if key.startswith("param:"):
-        return f"{DISSIMILAR}: {key.split(':', 1)[1]}"
-    return {"sample:u": HIGH_FREQUENCY, "sample:q": HIGH_FREQUENCY, "state:integrator": INTEGRATOR,
-            "modes": BOUNCE, "sample:wow": BOUNCE}.get(key, OTHER)
-
-
-def _causal_rank(key: str) -> int:
-    return -1 if key.startswith("param:") else FACTORS.index(key)
-
-
-def rank(causes: Sequence[Cause]) -> list[Cause]:
-    """The causes in ranking order: the top cause (the causally earliest within :data:`TIE_SHARE`
-    of the largest share), then the others by share (causal order on equal shares)."""
-    by_share = sorted(causes, key=lambda c: (-c.share, _causal_rank(c.key)))
-    if not by_share:
-        return []
-    near = [c for c in by_share if c.share >= by_share[0].share - TIE_SHARE]
-    top = min(near, key=lambda c: _causal_rank(c.key))
-    return [top] + [c for c in by_share if c is not top]
-
-
 # -- lanes ------------------------------------------------------------------------------------------
 
 
@@ -180,27 +117,11 @@ def _snapshot(lane: Lane) -> LaneState:
     return LaneState(*(getattr(lane, n) for n in LaneState._fields))
 
 
-def _lane(params: LaneParams, frame_s: float, state: LaneState, cls: type[Lane] = Lane) -> Lane:
-    lane = cls(params, frame_s)
+def _lane(params: LaneParams, frame_s: float, state: LaneState) -> Lane:
+    lane = Lane(params, frame_s)
     for name, value in state._asdict().items():
         setattr(lane, name, value)
     return lane
-
-
-class _ForcedModes(Lane):
-    """A lane whose mode follows a given sequence, with the mode changes' own resets."""
-
-    __slots__ = ("forced", "k")
-
-    def _update_mode(self, ra_ft: float, wow: bool) -> None:
-        new = self.forced[self.k]
-        self.k += 1
-        old = self.mode
-        if old == Mode.FLIGHT and new == Mode.FLARE:
-            self.flare_time_s = 0.0
-        elif old == Mode.FLARE and new == Mode.FLIGHT:
-            self.bias_deg = 0.0
-        self.mode = new
 
 
 def _trim_estimate(col: dict[str, list], name: str, params: LaneParams, frame_s: float) -> float:
@@ -220,7 +141,7 @@ def _replay(col: dict[str, list], arrays: dict[str, np.ndarray], name: str, para
     """Re-run one lane over frames 0..last on its samples, checking each frame against the record.
 
     Returns its orders (frames 0..last) and its state after frame ``keep - 1``."""
-    u, q, ra, st = (col[f"{name}_{s}"] for s in _SAMPLES)
+    u, q, ra, st = (col[f"{name}_{s}"] for s in SAMPLES)
     rec_order, rec_int = arrays[f"{name}_order_deg"], arrays[f"{name}_integrator_deg"]
     rec_mode = arrays[f"{name}_mode"]
     lane = Lane(params, frame_s)
@@ -261,30 +182,8 @@ def _run(lane: Lane, u: Sequence[float], q: Sequence[float], ra: Sequence[float]
 # -- the attribution -----------------------------------------------------------------------------
 
 
-def trip_window(com_mode: np.ndarray, mon_mode: np.ndarray, trip_frame: int, scenario: Scenario) -> tuple[int, int]:
-    """The (first, last) frames of the trip's window (module docstring, step 2)."""
-    fcc = scenario.fcc
-    base = max(fcc.lane_params("com").air_debounce_frames, fcc.lane_params("mon").air_debounce_frames)
-    first = max(1, trip_frame - base - scenario.monitor.confirm_frames + 1)
-    differ = com_mode[: trip_frame + 1] != mon_mode[: trip_frame + 1]
-    inside = np.flatnonzero(differ[first:])
-    if inside.size:
-        k = first + int(inside[0])
-        while k > 1 and differ[k - 1]:
-            k -= 1
-        first = k
-    return first, trip_frame
-
-
-def _pct(share: float) -> str:
-    return f"{100.0 * share:.0f} % of d"
-
-
-def _fmt(v: float) -> str:
-    return f"{v:g}"
-
-
-def attribute(column: Callable[[str], np.ndarray], trip_time_s: float, scenario: Scenario) -> Attribution:
+def attribute(column: Callable[[str], np.ndarray], trip_time_s: float, scenario: Scenario,
+              trim_elevator_deg: float | None = None) -> Attribution:
     """The causes of a monitor trip at ``trip_time_s`` (s), ranked by the share of d each removes.
 
     Args:
@@ -292,15 +191,20 @@ def attribute(column: Callable[[str], np.ndarray], trip_time_s: float, scenario:
             ``__getitem__``), with the columns of :data:`ast_toolkit.contract.COLUMNS`.
         trip_time_s: the time of the monitor-trip event, s.
         scenario: the episode's scenario.
+        trim_elevator_deg: the trim elevator the lanes started from (``Episode.trim_elevator_deg``);
+            needed for a lane law other than the built-in one, whose replay starts from it.
 
     Raises:
-        ReplayMismatch: the lanes re-run on their recorded samples do not give the recorded orders.
+        ReplayMismatch: the lanes re-run on their recorded samples do not give the recorded orders
+            (or a law other than the built-in one, with no trim recorded).
     """
     fcc = scenario.fcc
+    if not (fcc.com.builtin and fcc.mon.builtin):
+        return attribute_laws(column, trip_time_s, scenario, trim_elevator_deg)
     frame_s = fcc.frame_s
     d = np.asarray(column("d_deg"), dtype=float)
     kt = min(int(round(trip_time_s / frame_s)), len(d) - 1)
-    names = [f"{lane}_{f}" for lane in ("com", "mon") for f in (*_SAMPLES, "mode", "integrator_deg", "order_deg")]
+    names = [f"{lane}_{f}" for lane in ("com", "mon") for f in (*SAMPLES, "mode", "integrator_deg", "order_deg")]
     arrays = {n: np.asarray(column(n), dtype=float)[: kt + 1] for n in names}
     col = {n: a.tolist() for n, a in arrays.items()}
     w0, w1 = trip_window(arrays["com_mode"], arrays["mon_mode"], kt, scenario)
@@ -312,8 +216,8 @@ def attribute(column: Callable[[str], np.ndarray], trip_time_s: float, scenario:
     d_w = np.abs(com_w - np.asarray(col["mon_order_deg"][w0: w1 + 1]))
     total = float(d_w.sum())
 
-    mon = {s: col[f"mon_{s}"] for s in _SAMPLES}
-    com = {s: col[f"com_{s}"] for s in _SAMPLES}
+    mon = {s: col[f"mon_{s}"] for s in SAMPLES}
+    com = {s: col[f"com_{s}"] for s in SAMPLES}
     delay_ms = 1000.0 * float(np.mean(np.asarray(column("delay_s"), dtype=float)[w0: w1 + 1]))
 
     def share(orders: list[float]) -> float:
@@ -325,38 +229,42 @@ def attribute(column: Callable[[str], np.ndarray], trip_time_s: float, scenario:
         return int(np.any([arrays[f"com_{s}"][w0: w1 + 1] != arrays[f"mon_{s}"][w0: w1 + 1] for s in samples],
                           axis=0).sum())
 
-    def from_window(samples: dict[str, list], state: LaneState = mon_state, cls: type[Lane] = Lane,
-                    forced: list | None = None) -> list[float]:
-        lane = _lane(pm, frame_s, state, cls)
-        if forced is not None:
-            lane.forced, lane.k = forced, 0
-        return _run(lane, samples["u_dps"], samples["q_dps"], samples["ra_ft"], samples["strut_ft"], w0, w1)
+    def from_window(samples: dict[str, list], state: LaneState = mon_state, forced: list | None = None) -> list[float]:
+        lane = _lane(pm, frame_s, state)
+        if forced is None:
+            return _run(lane, samples["u_dps"], samples["q_dps"], samples["ra_ft"], samples["strut_ft"], w0, w1)
+        u, q, ra, st = (samples[s] for s in SAMPLES)
+        out = []
+        for i, k in enumerate(range(w0, w1 + 1)):
+            lane.force_mode(forced[i])
+            out.append(lane.step(u[k], q[k], ra[k], st[k]))
+        return out
 
     causes: list[Cause] = []
     window_frames = w1 - w0 + 1
     for key, subs, what in (("sample:u", ("u_dps",), "set-point u"), ("sample:q", ("q_dps",), "pitch rate q"),
                             ("sample:wow", ("ra_ft", "strut_ft"), "radio altitude and strut")):
         s = share(from_window({**mon, **{x: com[x] for x in subs}}))
-        causes.append(Cause(key, s, f"{what} sampled {delay_ms:.2g} ms apart: {_pct(s)}", differing(*subs)))
+        causes.append(Cause(key, s, f"{what} sampled {delay_ms:.2g} ms apart: {pct(s)}", differing(*subs)))
 
     gap = com_state.integrator_deg - mon_state.integrator_deg
     s = share(from_window(mon, state=mon_state._replace(integrator_deg=com_state.integrator_deg)))
-    causes.append(Cause("state:integrator", s, f"integrator gap {abs(gap):.2g} deg at the window's start: {_pct(s)}",
+    causes.append(Cause("state:integrator", s, f"integrator gap {abs(gap):.2g} deg at the window's start: {pct(s)}",
                         window_frames))
 
     forced = [Mode(int(m)) for m in col["com_mode"][w0: w1 + 1]]
     # COM's mode, flare bias, flare time and counters before the window, MON's integrator and order:
     # the forced sequence then changes mode, and resets the bias and time, exactly where COM did.
     modes_state = com_state._replace(integrator_deg=mon_state.integrator_deg, order_deg=mon_state.order_deg)
-    s = share(from_window(mon, state=modes_state, cls=_ForcedModes, forced=forced))
+    s = share(from_window(mon, state=modes_state, forced=forced))
     cm, mm = arrays["com_mode"][w0: w1 + 1], arrays["mon_mode"][w0: w1 + 1]
     diff = cm != mm
     if diff.any():
         pairs, counts = np.unique(np.stack([cm[diff], mm[diff]], axis=1), axis=0, return_counts=True)
         c_mode, m_mode = (Mode(int(x)).name for x in pairs[int(np.argmax(counts))])
-        label = f"modes differ, COM {c_mode} and MON {m_mode}, {int(diff.sum())} frames: {_pct(s)}"
+        label = f"modes differ, COM {c_mode} and MON {m_mode}, {int(diff.sum())} frames: {pct(s)}"
     else:
-        label = f"modes agree over the window: {_pct(s)}"
+        label = f"modes agree over the window: {pct(s)}"
     causes.append(Cause("modes", s, label, int(diff.sum())))
 
     for name in LaneParams.model_fields:
@@ -368,14 +276,6 @@ def attribute(column: Callable[[str], np.ndarray], trip_time_s: float, scenario:
         lane.reset(_trim_estimate(col, "mon", pm, frame_s))
         orders = _run(lane, mon["u_dps"], mon["q_dps"], mon["ra_ft"], mon["strut_ft"], 0, w1)[w0:]
         s = share(orders)
-        causes.append(Cause(f"param:{name}", s, f"MON {name} {_fmt(mv)} vs COM {_fmt(cv)}: {_pct(s)}",
+        causes.append(Cause(f"param:{name}", s, f"MON {name} {fmt(mv)} vs COM {fmt(cv)}: {pct(s)}",
                             window_frames))
-
-    ranked = tuple(rank(causes))
-    top = ranked[0]
-    mechanism = mechanism_of(top.key, top.share)
-    named = [c for c in ranked[:TEXT_CAUSES] if c is top or c.share >= MIN_SHARE]
-    text = "; ".join(c.label for c in named)
-    if top.share < MIN_SHARE:
-        text = f"no single factor removes {100 * MIN_SHARE:.0f} % of d (largest: {top.label})"
-    return Attribution(ranked, mechanism, top.key, text, (w0, w1), total)
+    return finish(causes, (w0, w1), total)

@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from ast_toolkit.lanelaw import LawError
 from ast_toolkit.measures.attribution import (
     BOUNCE,
     HIGH_FREQUENCY,
@@ -126,35 +127,39 @@ def _finding(oracle: str, times_s: Mapping[str, float | None], facts: TripFacts 
 
 
 def attribution_row(column: Callable[[str], np.ndarray], trip_time_s: float | None,
-                    scenario: Scenario) -> dict[str, str | None]:
+                    scenario: Scenario, trim_elevator_deg: float | None = None) -> dict[str, str | None]:
     """The :data:`ATTRIBUTION_COLUMNS` of one episode: its trip's mechanism, top factor and causes'
     text (:func:`ast_toolkit.measures.attribution.attribute`), or None each without a trip. A trip whose
     lanes do not replay (:class:`~ast_toolkit.measures.attribution.ReplayMismatch`, not seen with the
-    simulator's own episodes) is named by the rules, with an empty cause and the reason as text."""
+    simulator's own episodes) is named by the rules, with an empty cause and the reason as text.
+    ``trim_elevator_deg`` is the episode's (:attr:`~ast_toolkit.contract.Episode.trim_elevator_deg`)."""
     if trip_time_s is None:
         return dict.fromkeys(ATTRIBUTION_COLUMNS)
-    mechanism, cause, causes = name_trip(column, trip_time_s, scenario)
+    mechanism, cause, causes = name_trip(column, trip_time_s, scenario, trim_elevator_deg)
     return {"mechanism": mechanism, "cause": cause or "", "causes": causes}
 
 
 def name_trip(column: Callable[[str], np.ndarray], trip_time_s: float,
-              scenario: Scenario) -> tuple[str, str | None, str]:
+              scenario: Scenario, trim_elevator_deg: float | None = None) -> tuple[str, str | None, str]:
     """(mechanism, cause, causes) of a trip at ``trip_time_s`` (s): its attribution, or the rules on
     its facts with cause None where the lanes do not replay."""
     try:
-        a = attribute(column, trip_time_s, scenario)
-    except ReplayMismatch as err:
+        a = attribute(column, trip_time_s, scenario, trim_elevator_deg)
+    except (ReplayMismatch, LawError) as err:
         return decide(trip_facts(column, trip_time_s, scenario), scenario), None, f"not attributed: {err}"
     return a.mechanism, a.cause, a.text
 
 
-def classify(column: Callable[[str], np.ndarray], events: list, scenario: Scenario) -> Finding:
+def classify(column: Callable[[str], np.ndarray], events: list, scenario: Scenario,
+             trim_elevator_deg: float | None = None) -> Finding:
     """The mechanism of a failing episode, from its per-frame data.
 
     Args:
         column: ``column(name) -> (T,) array`` of the episode's data (a trace or an Episode).
         events: the episode's events (objects with ``time_s``, ``kind``, ``evidence``).
         scenario: the episode's scenario.
+        trim_elevator_deg: the trim elevator its lanes started from (the attribution of a lane law
+            other than the built-in one replays from it).
 
     A trip takes precedence over the other oracles (it is the monitor's failure the rules explain).
     An episode with no failure is ``other`` with oracle ``""``.
@@ -166,7 +171,7 @@ def classify(column: Callable[[str], np.ndarray], events: list, scenario: Scenar
     if times["monitor_trip"] is not None:
         t = times["monitor_trip"]
         return _finding("monitor_trip", times, trip_facts(column, t, scenario), scenario,
-                        name_trip(column, t, scenario))
+                        name_trip(column, t, scenario, trim_elevator_deg))
     oracle = first_failure(times)
     if oracle is None:
         return Finding(OTHER, "", 0.0, None, {})

@@ -50,8 +50,8 @@ GENERATION_COLUMNS = ("generation", "episodes", "sim_seconds", "best_fitness", "
                       "trips", "metrics")
 #: The keys of run.json, in the order written (``stop_reason`` only in a stopped campaign's).
 RUN_JSON_KEYS = ("schema_version", "status", "agent", "policy", "policy_dim", "seed", "objective", "budget",
-                 "scenario", "run_dir", "versions", "generations", "episodes", "sim_seconds", "trips", "failures",
-                 "best_fitness", "best_max_d_deg", "first_trip", "settings_sha256", "timing", "stop_reason")
+                 "scenario", "run_dir", "versions", "lanes", "generations", "episodes", "sim_seconds", "trips",
+                 "failures", "best_fitness", "best_max_d_deg", "first_trip", "settings_sha256", "timing", "stop_reason")
 
 #: The columns every reader of episodes.csv and generations.csv needs (older folders lack later ones).
 EPISODE_REQUIRED = ("episode", "generation", "seed", "valid", "fitness", "max_d_deg", "duration_s", "trace")

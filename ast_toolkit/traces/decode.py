@@ -35,12 +35,15 @@ from mcap.well_known import MessageEncoding
 from mcap_protobuf.decoder import DecoderFactory
 
 from ast_toolkit.contract import Event
+from ast_toolkit.lanelaw import LawError
+from ast_toolkit.lanes import provide_fmu
 from ast_toolkit.scenario import ScenarioError, scenario_from_dict
 from ast_toolkit.traces.container import Records, read_records, trace_metadata
 from ast_toolkit.traces.record import (
     CHANNEL_COLUMNS_KEY,
     DATA_ATTACHMENT,
     EXTRA_METADATA_NAME,
+    FMU_ATTACHMENT_PREFIX,
     FORMAT_VERSION,
     METADATA_NAME,
     POLICY_ATTACHMENT,
@@ -49,7 +52,7 @@ from ast_toolkit.traces.record import (
     TraceError,
     data_sha256,
 )
-from ast_toolkit.traces.schema import EVENTS_TOPIC, EventMessage
+from ast_toolkit.traces.schema import EVENTS_TOPIC, SIGNAL_NAMES_KEY, SIGNALS_TOPIC, EventMessage
 
 
 def _decoder(path: Path, rec: Records, channel: Channel, expected: str):
@@ -151,6 +154,40 @@ def _events(path: Path, rec: Records) -> list[Event]:
     return events
 
 
+def _signals(path: Path, rec: Records, frames: int) -> dict[str, np.ndarray]:
+    """The lanes' exposed signals from the ``/fcc/signals`` channel (none in an older trace)."""
+    channels = [c for c in rec.channels.values() if c.topic == SIGNALS_TOPIC]
+    if not channels:
+        return {}
+    channel = channels[0]
+    msgs = rec.messages.get(channel.id, [])
+    if len(channels) > 1 or len(msgs) != frames or sorted(m.sequence for m in msgs) != list(range(frames)):
+        raise TraceError(f"{path}: channel {SIGNALS_TOPIC} has {len(msgs)} messages, not one per frame ({frames}), "
+                         "or is repeated")
+    try:
+        names = json.loads(channel.metadata.get(SIGNAL_NAMES_KEY, ""))
+        if not (isinstance(names, dict) and set(names) <= {"com", "mon"}
+                and all(isinstance(v, list) and all(isinstance(n, str) for n in v) for v in names.values())):
+            raise ValueError('not {"com": [names], "mon": [names]}')
+    except ValueError as err:
+        raise TraceError(f"{path}: channel {SIGNALS_TOPIC}: bad {SIGNAL_NAMES_KEY!r} metadata ({err})") from None
+    keys = [f"{lane}.{n}" for lane in ("com", "mon") for n in names.get(lane, [])]
+    schema = rec.schemas.get(channel.schema_id)
+    decode = _decoder(path, rec, channel, schema.name if schema else "a signals message")
+    leaves = _leaves(path, SIGNALS_TOPIC, decode(b"").DESCRIPTOR)
+    if len(leaves) != len(keys) or not keys:
+        raise TraceError(f"{path}: channel {SIGNALS_TOPIC}: {len(leaves)} fields for {len(keys)} signals")
+    get = attrgetter(*(".".join(leaf) for leaf in leaves))
+    try:
+        rows = [get(decode(m.data)) for m in msgs]
+    except DecodeError as err:
+        raise TraceError(f"{path}: channel {SIGNALS_TOPIC}: undecodable message ({err})") from None
+    values = np.zeros((frames, len(keys)))
+    if frames:
+        values[[m.sequence for m in msgs]] = np.array(rows, dtype=np.float64).reshape(frames, len(keys))
+    return {k: values[:, i].copy() for i, k in enumerate(keys)}
+
+
 def _text_attachment(path: Path, rec: Records, name: str) -> str:
     att = rec.attachments.get(name)
     if att is None:
@@ -215,6 +252,13 @@ def read_trace(path: str | Path) -> Trace:
     if not all(isinstance(c, str) for c in columns) or len(set(columns)) != len(columns) or frames < 0:
         raise TraceError(f"{path}: bad {METADATA_NAME!r} metadata (columns or frames)")
 
+    for name, att in rec.attachments.items():  # the lanes' FMUs, before the scenario that names them
+        if name.startswith(FMU_ATTACHMENT_PREFIX):
+            digest = name[len(FMU_ATTACHMENT_PREFIX):].removesuffix(".fmu")
+            try:
+                provide_fmu(bytes(att.data), digest)
+            except LawError as err:
+                raise TraceError(f"{path}: attachment {name!r}: {err}") from None
     toml_text = _text_attachment(path, rec, SCENARIO_ATTACHMENT)
     try:
         scenario = scenario_from_dict(tomllib.loads(toml_text), f"{path} (attachment {SCENARIO_ATTACHMENT})")
@@ -252,4 +296,5 @@ def read_trace(path: str | Path) -> Trace:
         events=_events(path, rec),
         metadata=meta,
         extra_metadata=rec.metadata.get(EXTRA_METADATA_NAME, {}),
+        signals=_signals(path, rec, frames),
     )

@@ -5,12 +5,15 @@ A trace holds everything needed to look at an episode and to fly it again:
 * one per-frame channel, ``/frame``: a protobuf ``Frame`` message per frame
   (:mod:`ast_toolkit.traces.schema`) whose submessages hold every column, ``log_time`` =
   ``publish_time`` = the frame's simulated time in ns, ``sequence`` = the frame index; the events on
-  ``/events`` (lossless) and ``/log`` (``foxglove.Log``, for viewers);
-* attachments: ``scenario.toml`` (the resolved scenario, :meth:`Scenario.to_toml`) and
-  ``policy.json`` (the policy spec, :meth:`Policy.spec`);
+  ``/events`` (lossless) and ``/log`` (``foxglove.Log``, for viewers); the signals each lane's law
+  exposes on ``/fcc/com/signals`` and ``/fcc/mon/signals`` (JSON, one message a frame);
+* attachments: ``scenario.toml`` (the resolved scenario, :meth:`Scenario.to_toml`),
+  ``policy.json`` (the policy spec, :meth:`Policy.spec`) and, for each FMU a lane runs, its bytes as
+  ``fmu/<sha256>.fmu``, so the trace flies again where the FMU file is not;
 * metadata record ``ast_toolkit.trace`` (:func:`metadata_record`): format and version, seed,
-  attacker, toolkit and JSBSim versions, the columns, the SHA-256 of the data array
-  (:func:`data_sha256`) and the episode summary as JSON; ``ast_toolkit.extra`` holds the caller's
+  attacker, toolkit and JSBSim versions, each lane's law (``lanes``: the
+  :class:`~ast_toolkit.lanelaw.LawIdentity` of COM and MON, as JSON), the columns, the SHA-256 of the
+  data array (:func:`data_sha256`) and the episode summary as JSON; ``ast_toolkit.extra`` holds the caller's
   extra metadata (:func:`extra_record`).
 
 The ``/frame`` messages are the data: read back, they give ``Episode.data`` bit for bit, which the
@@ -34,6 +37,7 @@ import numpy as np
 import ast_toolkit
 from ast_toolkit.contract import AIRCRAFT_COLUMNS, COLUMN_INDEX, COLUMNS, ORACLES, Episode, Event
 from ast_toolkit.fileio import json_default
+from ast_toolkit.lanes import lane_laws
 from ast_toolkit.policies import Policy
 from ast_toolkit.scenario import Scenario
 
@@ -48,6 +52,8 @@ SCENARIO_ATTACHMENT = "scenario.toml"
 POLICY_ATTACHMENT = "policy.json"
 #: The data array as raw float64, in traces of formats 1 and 2 (read, checked, never written).
 DATA_ATTACHMENT = "episode_data.f64le"
+#: An FMU a lane runs is attached as ``fmu/<its SHA-256>.fmu``.
+FMU_ATTACHMENT_PREFIX = "fmu/"
 #: Channel metadata key: the episode columns a per-frame channel carries, comma-separated, in the
 #: order of its message's leaf fields (depth first, in field-number order).
 CHANNEL_COLUMNS_KEY = "ast_toolkit.columns"
@@ -73,6 +79,8 @@ class Trace:
         events: every event of the episode, in time order.
         metadata: the ``ast_toolkit.trace`` metadata record (strings).
         extra_metadata: the ``ast_toolkit.extra`` metadata record (strings; empty if none).
+        signals: the lanes' exposed signals, ``"<lane>.<name>"`` -> (T,) array (empty in a trace
+            that does not record them).
     """
 
     path: Path
@@ -86,6 +94,25 @@ class Trace:
     events: list[Event]
     metadata: dict[str, str]
     extra_metadata: dict[str, str] = field(default_factory=dict)
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def trim_elevator_deg(self) -> float | None:
+        """The trim elevator the lanes started from, deg (None in a trace that does not record it)."""
+        try:
+            return float(self.metadata["trim_elevator_deg"])
+        except (KeyError, ValueError):
+            return None
+
+    @property
+    def lanes(self) -> dict[str, dict[str, str]]:
+        """Each lane's recorded law identity (``{"com": {...}, "mon": {...}}``; empty in a trace that
+        does not record it)."""
+        try:
+            value = json.loads(self.metadata.get("lanes", "{}"))
+        except ValueError:
+            return {}
+        return value if isinstance(value, dict) else {}
 
     def __getitem__(self, column: str) -> np.ndarray:
         """The (T,) array of one column, e.g. ``trace["d_deg"]``."""
@@ -145,6 +172,8 @@ class Trace:
             touchdown=summary["touchdown"],
             bounces=int(summary["bounces"]),
             terminal=self.terminal,
+            trim_elevator_deg=self.trim_elevator_deg,
+            signals={k: v.copy() for k, v in self.signals.items()},
         )
 
 
@@ -229,6 +258,7 @@ def metadata_record(
         "toolkit_version": ast_toolkit.__version__,
         "jsbsim_version": jsbsim.__version__,
         "scenario_name": scenario.name,
+        "lanes": to_json({name: law.identity.to_dict() for name, law in lane_laws(scenario).items()}),
         "policy_kind": spec["kind"],
         "frames": str(data.shape[0]),
         "columns": to_json(list(COLUMNS)),
@@ -240,6 +270,8 @@ def metadata_record(
     }
     if episode.terminal is not None:  # the state after the last frame (AIRCRAFT_COLUMNS), for requirements
         metadata["terminal_state"] = to_json([float(v) for v in episode.terminal])
+    if episode.trim_elevator_deg is not None:  # where the lanes started: the attribution replays from it
+        metadata["trim_elevator_deg"] = repr(float(episode.trim_elevator_deg))
     return metadata
 
 

@@ -30,6 +30,9 @@ text log).
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import re
 from dataclasses import dataclass
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
@@ -43,6 +46,12 @@ FRAME_TOPIC = "/frame"
 FRAME_MESSAGE = f"{PACKAGE}.Frame"
 EVENTS_TOPIC = "/events"
 LOG_TOPIC = "/log"
+#: The signals the lanes' laws expose: one message a frame on ``/fcc/signals``
+#: (:func:`signals_message`: a submessage per lane, ``com`` and ``mon``, a ``double`` field per
+#: signal), at the frame's time with the frame index as sequence.
+SIGNALS_TOPIC = "/fcc/signals"
+#: The channel metadata key of the signals channel: ``{"com": [names], "mon": [names]}``, in field order, as JSON.
+SIGNAL_NAMES_KEY = "ast_toolkit.signals"
 
 
 @dataclass(frozen=True)
@@ -107,6 +116,46 @@ _POOL.Add(_file_descriptor())
 def message_class(full_name: str) -> type[Message]:
     """The generated message class of ``full_name`` (e.g. ``ast_toolkit.trace.LaneState``)."""
     return message_factory.GetMessageClass(_POOL.FindMessageTypeByName(full_name))
+
+
+def signal_field(name: str, taken: set[str]) -> str:
+    """A protobuf field name for the signal ``name`` (its letters, digits and underscores; unique)."""
+    field = re.sub(r"\W", "_", name) or "signal"
+    if field[0].isdigit():
+        field = f"s_{field}"
+    base, n = field, 1
+    while field in taken:
+        n += 1
+        field = f"{base}_{n}"
+    taken.add(field)
+    return field
+
+
+@functools.cache
+def signals_message(com: tuple[str, ...], mon: tuple[str, ...]) -> tuple[type[Message], dict[str, tuple[str, ...]]]:
+    """The message of the lanes' signals: ``LaneSignals`` with a submessage per lane that has
+    signals (``com``, ``mon``), a ``double`` field per signal, in a file of its own named by a digest
+    of the names; and each lane's field names, in the order of its signals."""
+    names = {"com": com, "mon": mon}
+    digest = hashlib.sha256(repr(names).encode()).hexdigest()[:12]
+    package = f"{PACKAGE}.signals_{digest}"
+    fdp = descriptor_pb2.FileDescriptorProto(name=f"ast_toolkit/signals_{digest}.proto", package=package,
+                                             syntax="proto3")
+    top = fdp.message_type.add(name="LaneSignals")
+    fields: dict[str, tuple[str, ...]] = {}
+    for number, (lane, lane_names) in enumerate(names.items(), start=1):
+        if not lane_names:
+            continue
+        taken: set[str] = set()
+        fields[lane] = tuple(signal_field(n, taken) for n in lane_names)
+        sub = fdp.message_type.add(name=f"{lane.capitalize()}Signals")
+        for k, field in enumerate(fields[lane], start=1):
+            sub.field.add(name=field, number=k, type=_F.TYPE_DOUBLE, label=_F.LABEL_OPTIONAL)
+        top.field.add(name=lane, number=number, type=_F.TYPE_MESSAGE, type_name=f".{package}.{sub.name}",
+                      label=_F.LABEL_OPTIONAL)
+    pool = descriptor_pool.DescriptorPool()
+    pool.Add(fdp)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(f"{package}.LaneSignals")), fields
 
 
 FrameMessage = message_class(FRAME_MESSAGE)

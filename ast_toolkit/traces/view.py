@@ -25,12 +25,15 @@ Entity paths: ``/lanes/order/{com,mon}``, ``/lanes/integrator/{com,mon}``,
 ``/adversary/delay/mon_delay``, ``/aircraft/height/...``, ``/aircraft/vertical_speed/hdot_fps``,
 ``/aircraft/pitch/theta``, ``/aircraft/pitch_rate/{q,mon_q}``, ``/lanes/mode/{com,mon}``,
 ``/aircraft/wow/main``, ``/world/...``, ``/events``; the trip markers ``<plot origin>/trip``
-(e.g. ``/monitor/trip``).
+(e.g. ``/monitor/trip``). Every other signal a lane's law exposes (the built-in law's flare bias,
+flare time and debounce counts; an FMU's outputs) is a series ``/lanes/signals/{com,mon}/<name>``,
+outside the blueprint's views (the viewer's entity tree has them).
 """
 
 from __future__ import annotations
 
 import math
+import re
 import shutil
 import sys
 import uuid
@@ -137,6 +140,11 @@ def log_trace(trace: Trace, rec: rr.RecordingStream) -> None:
         rec.send_columns(path, indexes=time, columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
 
     rec.send_recording_name(trace.path.stem)
+    for key, values in sorted(trace.signals.items()):  # the lanes' other exposed signals
+        lane, _, name = key.partition(".")
+        if name not in ("mode", "integrator_deg"):
+            series(f"/lanes/signals/{lane}/{re.sub(r'[^A-Za-z0-9_]', '_', name)}", values, f"{lane.upper()} {name}",
+                   _COM_COLOR if lane == "com" else _MON_COLOR)
     summary = trace.summary
     rec.send_property("trace", rr.AnyValues(
         file=str(trace.path), seed=trace.seed, attacker=trace.attacker,
@@ -195,7 +203,7 @@ def log_trace(trace: Trace, rec: rr.RecordingStream) -> None:
             colors=[_MODE_COLORS[m] for m in Mode],
         ), static=True)
         mode = trace[f"{lane}_mode"]
-        if mode.size:
+        if mode.size and not np.isnan(mode).any():  # a lane law that does not expose its mode has no timeline
             change = np.flatnonzero(np.r_[True, mode[1:] != mode[:-1]])
             rec.send_columns(
                 path, indexes=[rr.TimeColumn(TIMELINE, duration=t_s[change])],

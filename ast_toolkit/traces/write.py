@@ -11,6 +11,7 @@ or interrupted write never leaves a partial trace at the final path.
 from __future__ import annotations
 
 import bisect
+import json
 from collections.abc import Mapping
 from functools import partial
 from operator import call
@@ -27,11 +28,13 @@ from mcap_protobuf.schema import build_file_descriptor_set
 import ast_toolkit
 from ast_toolkit.contract import COLUMN_INDEX, ORACLES, REQUIREMENT_EVENT, Episode, Event
 from ast_toolkit.fileio import atomic_file
+from ast_toolkit.lanes import fmu_payload
 from ast_toolkit.policies import Policy
 from ast_toolkit.scenario import Scenario
 from ast_toolkit.traces.record import (
     CHANNEL_COLUMNS_KEY,
     EXTRA_METADATA_NAME,
+    FMU_ATTACHMENT_PREFIX,
     METADATA_NAME,
     POLICY_ATTACHMENT,
     SCENARIO_ATTACHMENT,
@@ -48,8 +51,11 @@ from ast_toolkit.traces.schema import (
     FRAME_GROUPS,
     FRAME_TOPIC,
     LOG_TOPIC,
+    SIGNAL_NAMES_KEY,
+    SIGNALS_TOPIC,
     EventMessage,
     FrameMessage,
+    signals_message,
 )
 
 _LOG_LEVELS = {"sim_fault": Log.ERROR, REQUIREMENT_EVENT: Log.WARNING,
@@ -97,9 +103,49 @@ def _frame_payloads(data: np.ndarray) -> list[bytes]:
     return out
 
 
+def _signal_payloads(signals: Mapping[str, np.ndarray], frames: int) -> tuple[type, dict[str, list[str]], list[bytes]] | None:
+    """The lanes' exposed signals as one message a frame (:func:`~ast_toolkit.traces.schema.signals_message`),
+    serialised as :func:`_frame_payloads` does: (message class, each lane's names, payloads), or None
+    without signals."""
+    names: dict[str, list[str]] = {"com": [], "mon": []}
+    for key in signals:
+        lane, _, name = key.partition(".")
+        names[lane].append(name)
+    if not signals:
+        return None
+    cls, fields = signals_message(tuple(names["com"]), tuple(names["mon"]))
+    message = cls()
+    payloads: list[bytes] = []
+    serialise, append = message.SerializeToString, payloads.append
+    setters, columns = [], []
+    for lane, lane_fields in fields.items():
+        sub = getattr(message, lane)
+        sub.SetInParent()
+        for field, name in zip(lane_fields, names[lane], strict=True):
+            setters.append(partial(setattr, sub, field))
+            column = signals[f"{lane}.{name}"]
+            if column.shape != (frames,):
+                raise ValueError(f"the {lane} signal {name!r} has shape {column.shape}, the data {frames} frames")
+            columns.append(column)
+    steps = np.empty(len(setters) + 1, dtype=object)
+    steps[: len(setters)] = setters
+    steps[len(setters)] = lambda _: append(serialise())
+    values = np.zeros((frames, len(setters) + 1))
+    values[:, : len(setters)] = np.stack(columns, axis=1)
+    bits = values.view(np.uint64)
+    changed = np.empty(bits.shape, dtype=bool)
+    changed[:1] = bits[:1] != 0
+    changed[1:] = bits[1:] != bits[:-1]
+    changed[:, len(setters)] = True
+    rows, cols = np.nonzero(changed)
+    any(map(call, steps[cols].tolist(), values[rows, cols].tolist()))
+    return cls, names, payloads
+
+
 def _write_mcap(
     out: IO[bytes], data: np.ndarray, events: list[Event], scenario_toml: str, policy_json: str,
-    metadata: dict[str, str], extra: dict[str, str],
+    metadata: dict[str, str], extra: dict[str, str], fmus: Mapping[str, bytes] | None = None,
+    signals: Mapping[str, np.ndarray] | None = None,
 ) -> None:
     # zstd chunks (this writer runs it at level 3, no option): LZ4 hardly compresses these
     # messages, their doubles' low bits being noise (reports/benchmarks/traces/ has the sizes and
@@ -112,6 +158,8 @@ def _write_mcap(
         writer.add_metadata(EXTRA_METADATA_NAME, extra)
     writer.add_attachment(0, 0, SCENARIO_ATTACHMENT, "application/toml", scenario_toml.encode("utf-8"))
     writer.add_attachment(0, 0, POLICY_ATTACHMENT, "application/json", policy_json.encode("utf-8"))
+    for digest, fmu in sorted((fmus or {}).items()):
+        writer.add_attachment(0, 0, f"{FMU_ATTACHMENT_PREFIX}{digest}.fmu", "application/zip", fmu)
 
     def channel(topic: str, cls: type, columns: tuple[str, ...] = ()) -> int:
         fds = build_file_descriptor_set(cls).SerializeToString()
@@ -122,6 +170,13 @@ def _write_mcap(
     frame_id = channel(FRAME_TOPIC, FrameMessage, FRAME_COLUMNS)
     events_id = channel(EVENTS_TOPIC, EventMessage)
     log_id = channel(LOG_TOPIC, Log)
+    lane_signals = _signal_payloads(signals or {}, data.shape[0])
+    if lane_signals is not None:
+        cls, names, signal_payloads = lane_signals
+        fds = build_file_descriptor_set(cls).SerializeToString()
+        schema_id = writer.register_schema(cls.DESCRIPTOR.full_name, SchemaEncoding.Protobuf, fds)
+        signals_id = writer.register_channel(SIGNALS_TOPIC, MessageEncoding.Protobuf, schema_id,
+                                             {SIGNAL_NAMES_KEY: json.dumps(names)})
 
     add = writer.add_message
     payloads = _frame_payloads(data)
@@ -132,6 +187,8 @@ def _write_mcap(
         nonlocal written
         for k in range(written, stop):
             add(frame_id, t_ns[k], payloads[k], t_ns[k], k)
+            if lane_signals is not None:
+                add(signals_id, t_ns[k], signal_payloads[k], t_ns[k], k)
         written = max(written, stop)
 
     for ev in events:  # each before the first frame at or after it, as the log times go
@@ -181,6 +238,7 @@ def write_trace(
     metadata = metadata_record(episode, data, scenario, spec, seed=seed, attacker=attacker)
     extra = extra_record(extra_metadata)
     with atomic_file(path, sync_dir=True) as out:
-        _write_mcap(out, data, episode.events, scenario.to_toml(), to_json(spec), metadata, extra)
+        _write_mcap(out, data, episode.events, scenario.to_toml(), to_json(spec), metadata, extra,
+                    fmu_payload(scenario), episode.signals)
     return path
 
