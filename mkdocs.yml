@@ -65,6 +65,7 @@ plugins:
 nav:
   - Home: index.md
   - The model and lane law: model.md
+  - Lane laws, plug-ins and FMUs: lane-laws.md
   - Attackers: attackers.md
   - Campaigns: campaigns.md
   - Scenario keys: scenario-keys.md
