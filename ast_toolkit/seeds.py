@@ -28,6 +28,8 @@ LEADS                     ``SeedSequence([attacker seed, LEADS])``         3 sta
                                                                            its bootstrap actions, its minibatches
 Curiosity-ES (torch)      ``SeedSequence([generator state, inc,             the curiosity model's torch generator,
                           CURIOSITY_TORCH])``                              without drawing from the ES's
+portfolio arm i's         ``SeedSequence([arm i's seed, i, COVERAGE])``    the scrambling of the arm's Sobol' or
+coverage                                                                   Halton sequence (its flat-fitness cover)
 ========================  ===============================================  ==========================================
 
 The attacker seed of SAC, RAMP and LEADS is the first draw of the attacker's generator
@@ -53,6 +55,8 @@ RAMP = 2
 LEADS = 3
 #: Salt of Curiosity-ES's torch generator, with its generator's state.
 CURIOSITY_TORCH = 7
+#: Salt of a portfolio arm's low-discrepancy coverage, with the arm's seed and index.
+COVERAGE = 0xC0E
 
 
 def episode_seed(campaign_seed: int, index: int) -> int:

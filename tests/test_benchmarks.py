@@ -128,7 +128,7 @@ trippable = false
 
 @pytest.mark.parametrize(("body", "expected"), [
     (_CONTROL + '\n[[entry]]\nname = "m"\nrole = "mutant"\nscenario = "x.toml"\nplanted = "param:gain"\n'
-     'trippable = false\n', "entry[1] (m).planted = 'param:gain': must be 'none' or 'param:<field>'"),
+     'trippable = false\n', "entry[1] (m).planted = 'param:gain': must be 'none', 'param:<field>', two of them joined by '+'"),
     (_CONTROL + "colour = 1\n", "entry[0] (control).colour = 1: Extra inputs are not permitted"),
     (_CONTROL.replace("trippable = false", 'trippable = "no"'), "entry[0] (control).trippable = 'no'"),
     (_CONTROL.replace("trippable = false", "trippable = true"), "the control must never trip"),

@@ -237,3 +237,66 @@ def test_the_attackers_listing_shows_the_default_arms():
     result = CliRunner().invoke(app, ["agents"], env={"COLUMNS": "400"})
     assert result.exit_code == 0 and "PydanticUndefined" not in result.output
     assert "arms=[{'agent': 'cmaes', 'policy': 'fourier'}" in result.output
+
+
+COVER_ARMS = [{"agent": "cmaes", "policy": "tone", "params": {"population": 4}, "flat": "sobol", "flat_tol": 0.1},
+              {"agent": "random", "policy": "square", "params": {"population": 3}}]
+
+
+def _flat_until(agent, generations, spread_at=None):
+    """Fly ``generations`` generations with fitness 0 (flat), but sum(theta) at generation ``spread_at``."""
+    asked = []
+    for g in range(generations):
+        cands = agent.ask()
+        asked.append((agent.current, agent.covering, cands))
+        fit = [float(np.sum(c.theta)) if g == spread_at else 0.0 for c in cands]
+        agent.tell([Result(f) for f in fit])
+    return asked
+
+
+def test_an_arm_covers_its_box_with_sobol_points_while_its_fitness_is_flat():
+    from ast_toolkit.agents.coverage import Cover
+    import ast_toolkit.seeds as seeds
+
+    agent = make_agent("portfolio", {"arms": COVER_ARMS}, SPACE, 0)
+    asked = _flat_until(agent, 8)  # arm 0 flies generations 0, 3, 5 and 7
+    arm0 = [(cover, cands) for arm, cover, cands in asked if arm == 0]
+    assert [cover for cover, _ in arm0] == [False, True, True, True]  # its own first, then covers
+    assert agent.arms[0].generation == 1  # the climber was told its own generation only
+    assert all(len(c) == 4 for _, c in arm0)  # as many points as its last generation held
+    # the covers are the arm's scrambled Sobol' sequence, seeded from its own seed
+    arm_seed = int(np.random.default_rng(np.random.SeedSequence([0, seeds.AGENT])).integers(2**31 - 1))
+    want = Cover("sobol", 3, np.random.SeedSequence([arm_seed, 0, seeds.COVERAGE])).draw(12)
+    got = np.array([c.theta for _, cands in arm0[1:] for c in cands])
+    assert np.array_equal(got, want)
+    # the random arm (flat = climb, the default) never covers
+    assert all(not cover for arm, cover, _ in asked if arm == 1)
+
+
+def test_a_cover_with_a_spread_hands_the_arm_back_to_its_climber():
+    agent = make_agent("portfolio", {"arms": COVER_ARMS}, SPACE, 0)
+    asked = _flat_until(agent, 6, spread_at=3)  # arm 0 flies generations 0 (own), 3 (cover), 5
+    arm0 = [cover for arm, cover, _ in asked if arm == 0]
+    assert arm0 == [False, True, False] and agent.arms[0].generation == 2
+
+
+def test_a_covering_portfolio_resumes_exactly_and_its_arm_names_say_it_covers():
+    agent = make_agent("portfolio", {"arms": COVER_ARMS}, SPACE, 5)
+    _flat_until(agent, 4)
+    state = json.loads(json.dumps(agent.state_dict()))
+    assert state["agent"]["arm_names"] == ["cmaes/tone+sobol", "random/square"]
+    restored = make_agent("portfolio", {"arms": COVER_ARMS}, SPACE, 7)
+    restored.load_state_dict(state)
+    for a, b in zip(_flat_until(agent, 4), _flat_until(restored, 4), strict=True):
+        assert a[:2] == b[:2] and [c.theta.tolist() for c in a[2]] == [c.theta.tolist() for c in b[2]]
+    climbing = make_agent("portfolio", {"arms": [{**COVER_ARMS[0], "flat": "climb"}, COVER_ARMS[1]]}, SPACE, 5)
+    with pytest.raises(AgentError, match=r"cmaes/tone\+sobol"):
+        climbing.load_state_dict(state)
+
+
+def test_a_climbing_arm_is_told_every_flat_generation_as_before():
+    arms = [{**COVER_ARMS[0], "flat": "climb"}, COVER_ARMS[1]]
+    agent = make_agent("portfolio", {"arms": arms}, SPACE, 0)
+    assert not any(cover for _, cover, _ in _flat_until(agent, 6))
+    assert agent.arms[0].generation == 3
+    assert "cover" not in agent.state_dict()["agent"]

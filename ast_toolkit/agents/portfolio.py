@@ -37,10 +37,12 @@ asked for them, which treats them as it does alone.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
+
+import ast_toolkit.seeds as seeds
 
 from ast_toolkit.agents.base import (
     AGENTS,
@@ -52,6 +54,7 @@ from ast_toolkit.agents.base import (
     Result,
     register,
 )
+from ast_toolkit.agents.coverage import Cover, is_flat
 from ast_toolkit.agents.torch_codec import OlderCheckpointError
 
 
@@ -67,6 +70,12 @@ class ArmConfig(BaseModel):
     """its hyper-parameters"""
     share: float = Field(1.0, gt=0.0, le=1000.0)
     """its share of the episodes, relative to the other arms'"""
+    flat: Literal["climb", "sobol", "halton"] = "climb"
+    """after a generation whose every valid fitness is within flat_tol of zero: climb on (its
+    attacker's own next generation), or cover its box [-1, 1]^dim with the next points of a
+    scrambled Sobol' or Halton sequence, as many as that generation held, until one shows a spread"""
+    flat_tol: float = Field(0.1, ge=0.0, le=1000.0)
+    """the tolerance of a flat generation, in fitness units (deg of d for the default objective)"""
 
 
 def _default_arms() -> list[ArmConfig]:
@@ -93,6 +102,7 @@ class Portfolio(Agent):
                              f"out; set each arm's policy in campaign.params.arms), not {space.name!r}")
         self.arms: list[Agent] = []
         self.spaces: list[str] = []
+        self.covers: list[Any] = []  # per arm: None (it climbs on), or (method, dim, seed), then its Cover
         for i, arm in enumerate(self.config.arms):
             where = f"campaign.params.arms[{i}]"
             if arm.agent == self.name or arm.agent not in AGENTS:
@@ -104,7 +114,9 @@ class Portfolio(Agent):
                 sub = space.sub(policy)
             except ValueError as err:
                 raise AgentParamsError(f"attacker {self.name!r}: {where}.policy = {policy!r}: {err}") from None
-            arm_rng = np.random.default_rng(np.random.SeedSequence([int(rng.integers(2**31 - 1)), i]))
+            arm_seed = int(rng.integers(2**31 - 1))
+            arm_rng = np.random.default_rng(np.random.SeedSequence([arm_seed, i]))
+            self.covers.append(None if arm.flat == "climb" else (arm.flat, sub.dim, arm_seed))
             try:
                 self.arms.append(cls(dict(arm.params), sub, arm_rng))
             except AgentError as err:
@@ -114,7 +126,17 @@ class Portfolio(Agent):
             self.spaces.append(sub.name)
         self.episodes = [0] * len(self.arms)
         self.current = 0
+        self._cover_args, self.covers = self.covers, [None if c is None else self._cover(i, *c)
+                                                      for i, c in enumerate(self.covers)]
+        self.flat_next = [False] * len(self.arms)  # the arm's last generation was flat
+        self.last_size = [0] * len(self.arms)
+        self.covering = False  # the generation asked is a cover, not the arm's own
         self.append_only = tuple(f"arm{i}.{k}" for i, a in enumerate(self.arms) for k in a.append_only)
+
+    @staticmethod
+    def _cover(i: int, method: str, dim: int, arm_seed: int, drawn: int = 0) -> Cover:
+        """Arm ``i``'s coverage, seeded from its own seed (the seed-streams table: COVERAGE)."""
+        return Cover(method, dim, np.random.SeedSequence([arm_seed, i, seeds.COVERAGE]), drawn=drawn)
 
     def _next_arm(self) -> int:
         """The arm that has used the least of its share (ties: the first), among those not done."""
@@ -143,14 +165,25 @@ class Portfolio(Agent):
         i = self.current = self._next_arm()
         label = self.config.arms[i].agent if [a.agent for a in self.config.arms].count(
             self.config.arms[i].agent) == 1 else f"{self.config.arms[i].agent}-{i}"
+        cover = self.covers[i]
+        self.covering = cover is not None and self.flat_next[i] and self.last_size[i] > 0
+        if self.covering:
+            return [Candidate(theta, {"space": self.spaces[i]}, group=label) for theta in cover.draw(self.last_size[i])]
+        asked = self.arms[i].ask()
+        self.last_size[i] = len(asked)
         return [Candidate(c.theta, {"space": self.spaces[i], **c.extra},
                           group=label if c.group is None else f"{label}/{c.group}", seed=c.seed)
-                for c in self.arms[i].ask()]
+                for c in asked]
 
     def _tell(self, asked: list[Candidate], results: list[Result], fitness: np.ndarray) -> dict[str, float]:
         i = self.current
         self.episodes[i] += len(results)
+        flat = is_flat(fitness, np.array([r.valid for r in results]), self.config.arms[i].flat_tol)
+        if self.covering:  # the arm's own state stays where its climb left it
+            self.flat_next[i] = flat
+            return {f"portfolio/arm{i}/cover_best_fitness": float(np.max(fitness)), "portfolio/arm": float(i)}
         metrics = self.arms[i].tell(results)
+        self.flat_next[i] = flat
         out = {f"portfolio/arm{i}/{k.split('/', 1)[-1]}": v for k, v in metrics.items()}
         out["portfolio/arm"] = float(i)
         return out
@@ -164,10 +197,15 @@ class Portfolio(Agent):
             for key in arm.append_only:
                 state[f"arm{i}.{key}"] = inner.pop(key)
             state["arms"].append({**s, "agent": inner})
+        if any(c is not None for c in self.covers):
+            state["cover"] = {"flat_next": list(self.flat_next), "last_size": list(self.last_size),
+                              "drawn": [0 if c is None else c.drawn for c in self.covers],
+                              "seeds": [None if c is None else c[2] for c in self._cover_args]}
         return state
 
     def _arm_names(self) -> list[str]:
-        return [f"{arm.name}/{space}" for arm, space in zip(self.arms, self.spaces, strict=True)]
+        return [f"{arm.name}/{space}" + ("" if c.flat == "climb" else f"+{c.flat}")
+                for arm, space, c in zip(self.arms, self.spaces, self.config.arms, strict=True)]
 
     def check_state(self, state: dict[str, Any]) -> None:
         """Refuse the checkpoint of a portfolio with other arms (the default arms changed once)."""
@@ -193,3 +231,11 @@ class Portfolio(Agent):
             for key in arm.append_only:
                 inner[key] = state[f"arm{i}.{key}"]
             arm.load_state_dict({**s, "agent": inner})
+        cover = state.get("cover")
+        if cover is not None:
+            self.flat_next = [bool(b) for b in cover["flat_next"]]
+            self.last_size = [int(n) for n in cover["last_size"]]
+            self._cover_args = [None if c is None else (c[0], c[1], int(seed))
+                                for c, seed in zip(self._cover_args, cover["seeds"], strict=True)]
+            self.covers = [None if c is None else self._cover(i, *c, drawn=int(n))
+                           for i, (c, n) in enumerate(zip(self._cover_args, cover["drawn"], strict=True))]

@@ -218,6 +218,7 @@ def bench_mutants_cmd(
     out: Annotated[Path | None, typer.Option(help="folder for mutants.md, mutants.csv and mutants_score.csv (default: --runs)")] = None,
     runs: Annotated[Path | None, typer.Option(help="folder of the run folders, RUNS/<entry>/<attacker>/seed-<s> (default runs/bench-mutants)")] = None,
     workers: Annotated[int, typer.Option(min=0, help="rollout worker processes; 1 = in this process, 0 = one per core")] = 1,
+    params: Annotated[Path | None, typer.Option(help="TOML file of the attackers' hyper-parameters, as a scenario's [campaign.params] holds them (e.g. a portfolio's [[arms]]), for every campaign (default: each attacker's defaults)")] = None,
 ) -> None:
     """Mutation score: per attacker, the planted MON differences it trips (a campaign per mutant and
     seed, stopped at its first trip or the budget), the episodes it took, the cause named against the
@@ -227,13 +228,14 @@ def bench_mutants_cmd(
     from ast_toolkit.cli.common import err_console
     from ast_toolkit.experiments.manifest import MANIFEST_PATH, BenchmarkError, check_manifest, load_manifest
     from ast_toolkit.experiments.mutants import run_mutants, write_mutant_tables
+    from ast_toolkit.scenario import ScenarioError, read_params_file
 
     runs = runs or Path("runs") / "bench-mutants"
     out = out or runs
     names = _agent_names(agents)
     command = _bench_command("mutants", None, {"agents": ",".join(names), "budget": budget, "seeds": seeds,
                                                "manifest": manifest, "only": only, "out": out, "runs": runs,
-                                               "workers": workers})
+                                               "workers": workers, "params": params})
 
     done: list = []
 
@@ -248,8 +250,9 @@ def bench_mutants_cmd(
         bench = load_manifest(manifest or MANIFEST_PATH)
         check_manifest(bench)
         results = run_mutants(bench, names, budget, seeds, runs, workers,
-                              only=_agent_names(only) if only else None, on_run=on_run)
-    except (BenchmarkError, AgentError, CampaignError) as err:
+                              only=_agent_names(only) if only else None, on_run=on_run,
+                              params=None if params is None else read_params_file(params))
+    except (BenchmarkError, AgentError, CampaignError, ScenarioError) as err:
         fail(str(err))
     except KeyboardInterrupt:
         _interrupted()

@@ -6,8 +6,17 @@
   late);
 * ``control``: no MON delay (``fcc.max_delay_s = 0``) and identical lanes: both lanes compute the
   same function of the same samples, d is exactly 0 and the monitor must never trip (a false alarm);
-* ``mutant``: the control with ONE planted MON difference (one key of ``[fcc.mon]``), named by its
-  attribution key ``param:<LaneParams field>``.
+* ``mutant``: the control with ONE planted difference in one lane (``lane``, MON unless it says
+  COM), named by the attribution keys of what differs (``planted``): ``param:<LaneParams field>``,
+  or two such keys joined by ``+`` (two parameters off together), or, for a lane flying another law
+  (a plug-in or an FMU, ``[fcc.<lane>] law`` or ``fmu``), the factor the attribution of that law
+  names for it (``modes``, ``sample:u``, ``sample:q``, ``sample:wow``, ``state:lane``), a defect no
+  lane parameter expresses.
+
+A manifest is one *half* of the benchmark (``half``): ``tuning``, the entries the default attacker
+is chosen on (``mutants.toml``), or ``held-out``, entries written before any tuning and left alone
+since (``scenarios/benchmarks/held_out.toml``, in the repository only: one of its entries flies the
+example C law, built from ``examples/fmu_pitch_law/``). The tables say which half they score.
 
 Each entry records whether it can trip at all (``trippable``) and the evidence: for one that can,
 a crafted attack (a policy spec, :func:`~ast_toolkit.policies.base.policy_from_spec`) and the
@@ -46,6 +55,11 @@ MANIFEST_PATH = Path(__file__).resolve().parents[1] / "data" / "benchmarks" / "m
 
 #: Attribution key of an entry with no planted difference (the control, the default).
 NO_FACTOR = "none"
+#: Factors a lane flying another law can be planted as (the attribution of
+#: :mod:`ast_toolkit.measures.law_attribution` names them).
+LAW_FACTORS = ("modes", "sample:u", "sample:q", "sample:wow", "state:lane")
+#: The scenario keys of a lane that name its law.
+LAW_KEYS = ("law", "params", "fmu", "fmu_sha256", "variables", "start")
 
 _NAME = r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}$"
 
@@ -110,6 +124,7 @@ class Entry(_Strict):
     role: Literal["default", "control", "mutant"]
     scenario: str = Field(min_length=1, max_length=300)
     planted: str = Field(min_length=1, max_length=100)
+    lane: Literal["mon", "com"] = "mon"
     trippable: bool
     attack: AttackSpec | None = None
     seed: int | None = Field(default=None, ge=0, le=2**63 - 1)
@@ -122,9 +137,12 @@ class Entry(_Strict):
     def _factor(cls, value: str) -> str:
         if value == NO_FACTOR:
             return value
-        name = value.removeprefix("param:")
-        if not value.startswith("param:") or name not in LaneParams.model_fields:
-            raise ValueError(f"must be {NO_FACTOR!r} or 'param:<field>', the field one of "
+        parts = value.split("+")
+        params = [p for p in parts if p.startswith("param:") and p.removeprefix("param:") in LaneParams.model_fields]
+        law = [p for p in parts if p in LAW_FACTORS]
+        if len(params) + len(law) != len(parts) or len(parts) > 2 or (law and len(parts) > 1) or len(set(parts)) < len(parts):
+            raise ValueError(f"must be {NO_FACTOR!r}, 'param:<field>', two of them joined by '+', or one of "
+                             f"{', '.join(LAW_FACTORS)} (a lane flying another law); the field one of "
                              f"{', '.join(LaneParams.model_fields)}")
         return value
 
@@ -143,15 +161,28 @@ class Entry(_Strict):
         return self
 
     @property
+    def factors(self) -> tuple[str, ...]:
+        """The planted attribution keys (empty for the control and the default)."""
+        return () if self.planted == NO_FACTOR else tuple(self.planted.split("+"))
+
+    @property
     def factor(self) -> str | None:
-        """The planted LaneParams field, None for the control and the default."""
-        return None if self.planted == NO_FACTOR else self.planted.removeprefix("param:")
+        """The planted LaneParams field of a one-parameter mutant; None otherwise."""
+        f = self.factors
+        return f[0].removeprefix("param:") if len(f) == 1 and f[0].startswith("param:") else None
+
+    def expected_keys(self) -> set[str] | None:
+        """The scenario keys a mutant differs from the control in; None: any of its lane's law keys."""
+        if any(f in LAW_FACTORS for f in self.factors):
+            return None
+        return {f"fcc.{self.lane}.{f.removeprefix('param:')}" for f in self.factors}
 
 
 class Manifest(_Strict):
     """The manifest's content: a description and the entries (TOML ``[[entry]]`` tables)."""
 
     description: str = Field(default="", max_length=4000)
+    half: Literal["tuning", "held-out"] = "tuning"
     entry: list[Entry] = Field(min_length=1)
 
     @model_validator(mode="after")
@@ -247,7 +278,8 @@ def check_manifest(bench: Benchmark) -> dict[str, Scenario]:
     """Load every entry's scenario and check it against the control; return them by entry name.
 
     The control must have ``fcc.max_delay_s = 0`` and identical lanes (no override); a mutant must
-    differ from the control in exactly ``fcc.mon.<its planted field>``.
+    differ from the control in exactly ``fcc.<lane>.<its planted fields>``, or, planted as a law
+    factor, in its lane's law keys only (``law``, ``fmu``, ...).
 
     Raises:
         BenchmarkError: a scenario that does not load or breaks these rules (one line).
@@ -264,9 +296,12 @@ def check_manifest(bench: Benchmark) -> dict[str, Scenario]:
         if e.role != "mutant":
             continue
         diff = scenario_differences(sc, scenarios[e.name])
-        want = f"fcc.mon.{e.factor}"
-        if list(diff) != [want]:
+        want = e.expected_keys()
+        law_keys = {f"fcc.{e.lane}.{k}" for k in LAW_KEYS}
+        ok = set(diff) == want if want is not None else bool(diff) and set(diff) <= law_keys
+        if not ok:
             got = ", ".join(f"{k} ({a!r} -> {b!r})" for k, (a, b) in diff.items()) or "nothing"
+            wanted = ", ".join(sorted(want)) if want is not None else f"the law keys of [fcc.{e.lane}]"
             raise BenchmarkError(f"{bench.path}: entry {e.name!r} ({e.scenario}): must differ from the control in "
-                                 f"{want} only (its planted {e.planted}); it differs in {got}")
+                                 f"{wanted} only (its planted {e.planted}); it differs in {got}")
     return scenarios

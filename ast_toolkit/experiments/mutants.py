@@ -65,7 +65,7 @@ class MutantRun:
         """``yes`` / ``no`` when the first trip's ``cause`` is known, ``-`` otherwise."""
         if not self.tripped or not self.cause:
             return "-"
-        return "yes" if self.cause == self.planted else "no"
+        return "yes" if self.cause in self.planted.split("+") else "no"
 
 
 def mutant_entries(bench: Benchmark, only: Sequence[str] | None = None) -> list[Entry]:
@@ -81,7 +81,8 @@ def mutant_entries(bench: Benchmark, only: Sequence[str] | None = None) -> list[
 
 def run_mutants(bench: Benchmark, agents: Sequence[str], budget_episodes: int, seeds: int, runs: Path,
                 workers: int = 1, only: Sequence[str] | None = None,
-                on_run: Callable[[MutantRun, int, int], None] | None = None) -> list[MutantRun]:
+                on_run: Callable[[MutantRun, int, int], None] | None = None,
+                params: dict[str, Any] | None = None) -> list[MutantRun]:
     """Fly (or resume) every campaign of ``bench mutants``, each to its first trip or its budget.
 
     Args:
@@ -93,6 +94,8 @@ def run_mutants(bench: Benchmark, agents: Sequence[str], budget_episodes: int, s
         workers: rollout processes (1: in this process).
         only: entry names to fly instead of every trippable mutant and the control.
         on_run: called after each campaign with its result, its number and the total.
+        params: the attackers' hyper-parameters (``[campaign.params]``) for every campaign, instead of
+            the entries' (their defaults).
 
     Raises:
         AgentError: an unknown attacker.
@@ -110,6 +113,8 @@ def run_mutants(bench: Benchmark, agents: Sequence[str], budget_episodes: int, s
     total = len(entries) * len(agents) * seeds
     for entry in entries:
         scenario = scenarios[entry.name]
+        if params is not None:
+            scenario = scenario.with_updates({"campaign.params": params}, source=f"{bench.scenario_path(entry)}")
 
         def done(agent: str, seed: int, camp: Campaign, entry: Entry = entry, scenario: Scenario = scenario) -> None:
             results.append(_mutant_run(entry, agent, seed, budget.describe(scenario, agent), camp.rows,
@@ -156,27 +161,47 @@ def _mutant_run(entry: Entry, agent: str, seed: int, budget: str, rows: Sequence
 MUTANT_COLUMNS = ("entry", "planted", "attacker", "seed", "budget", "episodes", "sim_seconds", "tripped",
                   "episodes_to_first_trip", "sim_s_to_first_trip", "mechanism", "cause", "cause_matches_planted",
                   "best_sustained_d_deg")
-SCORE_COLUMNS = ("attacker", "found", "trippable", "mutation_score", "episodes_to_first_trip_median",
-                 "control_tripped", "cause_matches")
+SCORE_COLUMNS = ("half", "attacker", "campaigns_tripped", "campaigns", "mutation_score", "score_ci_low",
+                 "score_ci_high", "found", "trippable", "episodes_to_first_trip_median", "control_tripped",
+                 "control_episodes", "cause_matches")
+
+#: The confidence level of the score's Clopper-Pearson interval.
+CONFIDENCE = 0.95
+
+
+def clopper_pearson(k: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """The exact (Clopper-Pearson) two-sided interval of a binomial proportion, k successes of n
+    (``scipy.stats.binomtest(k, n).proportion_ci(method="exact")``)."""
+    from scipy.stats import binomtest
+
+    ci = binomtest(k, n).proportion_ci(confidence_level=confidence, method="exact")
+    return float(ci.low), float(ci.high)
 
 
 def mutant_scores(results: list[MutantRun], bench: Benchmark) -> list[dict[str, Any]]:
-    """Per attacker: mutants found (tripped in at least one seed) over the trippable ones flown, the
-    median episodes to the first trip over the found ones' tripping seeds, whether the control tripped,
-    and how many first trips named the planted factor as their cause (of those with a cause)."""
+    """Per attacker: the mutation score, the campaigns (one per trippable mutant and seed) that
+    tripped over those flown, with its Clopper-Pearson interval at :data:`CONFIDENCE`; the mutants
+    found (tripped in at least one seed) over the trippable ones flown; the median episodes to the
+    first trip over the tripping campaigns; whether the control tripped (and the episodes it flew);
+    and how many first trips named a planted factor as their cause (of those with a cause)."""
     out = []
     for agent in dict.fromkeys(r.agent for r in results):
         mine = [r for r in results if r.agent == agent]
-        mutants = sorted({r.entry for r in mine if r.planted != NO_FACTOR})
-        found = [m for m in mutants if any(r.tripped for r in mine if r.entry == m)]
-        efforts = [r.first_trip_episodes for r in mine if r.tripped and r.planted != NO_FACTOR]
+        runs = [r for r in mine if r.planted != NO_FACTOR]
+        mutants = sorted({r.entry for r in runs})
+        found = [m for m in mutants if any(r.tripped for r in runs if r.entry == m)]
+        tripped = sum(r.tripped for r in runs)
+        low, high = clopper_pearson(tripped, len(runs)) if runs else (None, None)
+        efforts = [r.first_trip_episodes for r in runs if r.tripped]
         control = [r for r in mine if r.entry == bench.control.name]
-        named = [r for r in mine if r.cause_matches != "-" and r.planted != NO_FACTOR]
+        named = [r for r in runs if r.cause_matches != "-"]
         out.append({
-            "attacker": agent, "found": len(found), "trippable": len(mutants),
-            "mutation_score": len(found) / len(mutants) if mutants else None,
+            "half": bench.manifest.half, "attacker": agent, "campaigns_tripped": tripped, "campaigns": len(runs),
+            "mutation_score": tripped / len(runs) if runs else None, "score_ci_low": low, "score_ci_high": high,
+            "found": len(found), "trippable": len(mutants),
             "episodes_to_first_trip_median": median(efforts) if efforts else None,
             "control_tripped": "-" if not control else ("YES" if any(r.tripped for r in control) else "no"),
+            "control_episodes": sum(r.episodes for r in control),
             "cause_matches": f"{sum(r.cause_matches == 'yes' for r in named)}/{len(named)}" if named else "-",
         })
     return out
@@ -190,20 +215,30 @@ def mutants_markdown(results: list[MutantRun], bench: Benchmark, command: str) -
         "",
         f"Command: `{command}`",
         "",
-        f"Manifest: `{bench.path.name}`. Each campaign stops at its first monitor trip or its budget. A mutant is "
-        "found when it trips in at least one seed; the mutation score is over the trippable mutants flown. The "
+        f"Manifest: `{bench.path.name}`, the benchmark's {bench.manifest.half} half. Each campaign stops at its "
+        "first monitor trip or its budget. The mutation score is the share of the campaigns (one per trippable "
+        f"mutant and seed) that tripped, with its exact (Clopper-Pearson) {CONFIDENCE:.0%} interval; a mutant is "
+        "found when it trips in at least one seed. The "
         "control (identical lanes, no MON delay) must never trip. Mechanism: the first trip's, as "
         "`ast_toolkit.measures.mechanism.classify_row` names it (the root-cause attribution's name; the rules "
         "for a run folder without the attribution's columns); cause: the episodes table's `cause` column (the "
         "top factor of the attribution) against the planted factor, `-` where the table has none.",
         "",
-        "| attacker | mutation score | episodes to 1st trip (median) | control tripped | cause = planted |",
-        "|---|---|---|---|---|",
+        f"| attacker | mutation score (campaigns) | {CONFIDENCE:.0%} interval | mutants found | episodes to 1st trip "
+        "(median) | control tripped | cause = planted |",
+        "|---|---|---|---|---|---|---|",
     ]
     for s in scores:
-        score = "-" if s["mutation_score"] is None else f"{s['found']}/{s['trippable']} = {s['mutation_score']:.0%}"
-        lines.append(f"| {s['attacker']} | {score} | {cell(s['episodes_to_first_trip_median'])} "
-                     f"| {s['control_tripped']} | {s['cause_matches']} |")
+        if s["mutation_score"] is None:
+            score = interval = found = "-"
+        else:
+            score = f"{s['campaigns_tripped']}/{s['campaigns']} = {s['mutation_score']:.0%}"
+            interval = f"{s['score_ci_low']:.0%} to {s['score_ci_high']:.0%}"
+            found = f"{s['found']}/{s['trippable']}"
+        control = s["control_tripped"] if s["control_tripped"] == "-" else \
+            f"{s['control_tripped']} ({s['control_episodes']} episodes)"
+        lines.append(f"| {s['attacker']} | {score} | {interval} | {found} | {cell(s['episodes_to_first_trip_median'])} "
+                     f"| {control} | {s['cause_matches']} |")
     lines += ["", "| mutant | planted | attacker | budget | found | episodes to 1st trip per seed | median "
               "| mechanism (1st trip) | cause (1st trip) | cause = planted | best sustained d, deg |",
               "|---|---|---|---|---|---|---|---|---|---|---|"]

@@ -17,6 +17,10 @@ A :class:`Parameterisation` turns a flat vector ``theta`` (shape ``(dim,)``) int
 * ``event``: event-timed phases (:mod:`ast_toolkit.policies.event`): two phases that start at
   events of the observation (flare entry, contact, a mode change, a height), and the delay; 11
   numbers in [-1, 1].
+* ``square``, ``pulse``, ``m3211``, ``piecewise``: the input families engineers test first
+  (:mod:`ast_toolkit.policies.families`): square waves and bang-bang from the lane rate, steps,
+  pulses and doublets, the 3-2-1-1, each started by an event or a height, and sticky
+  piecewise-constant signals over the whole episode; 9, 7, 6 and 17 numbers in [-1, 1].
 
 The signals count time in frames of the scenario's ``fcc.frame_s`` (:func:`parameterisation` takes
 it; a spec without ``frame_s`` is the 10 ms frame it was saved for).
@@ -46,6 +50,7 @@ from ast_toolkit.policies.base import (
 )
 from ast_toolkit.policies.branch import SEGMENT_SHAPE, branch_policy
 from ast_toolkit.policies.event import EVENT_DIM, event_policy
+from ast_toolkit.policies.families import FAMILY_DIMS, family_policy
 
 #: Bounds of the Gaussian actor's log standard deviation (a tanh squashes the raw head into them).
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -308,6 +313,9 @@ def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
     if name == "event":
         return Parameterisation("event", EVENT_DIM, lambda th, **kw: event_policy(th, frame_s=frame_s), 0.5,
                                 bounded=True)
+    if name in FAMILY_DIMS:  # the input families (ast_toolkit.policies.families)
+        return Parameterisation(name, FAMILY_DIMS[name], lambda th, **kw: family_policy(name, th, frame_s=frame_s), 0.5,
+                                bounded=True)
     if name == "branch":  # the branching search's chains of segments (ast_toolkit.policies.branch)
         return Parameterisation("branch", len(SEGMENT_SHAPE), lambda th, **kw: branch_policy(th, frame_s, **kw), 0.5,
                                 bounded=True)
@@ -343,4 +351,5 @@ def _gaussian_or_given(theta: np.ndarray, hidden: int, policy: dict | None = Non
     return GaussianMLPPolicy(theta, hidden=hidden, deterministic=deterministic)
 
 
-PARAMETERISATIONS = ("mlp", "linear", "fourier", "tone", "gaussian_mlp", "event", "branch", "portfolio")
+PARAMETERISATIONS = ("mlp", "linear", "fourier", "tone", "gaussian_mlp", "event", "square", "pulse", "m3211",
+                     "piecewise", "branch", "portfolio")

@@ -28,7 +28,12 @@ Everything public is here too.
 
 from ast_toolkit.scenario.errors import Problem, ScenarioError  # noqa: F401
 from ast_toolkit.scenario.fields import SLUG_PATTERN, SLUG_TEXT  # noqa: F401
-from ast_toolkit.scenario.load import load_scenario, scenario_from_bytes, scenario_from_dict  # noqa: F401
+from ast_toolkit.scenario.load import (  # noqa: F401
+    load_scenario,
+    read_params_file,
+    scenario_from_bytes,
+    scenario_from_dict,
+)
 from ast_toolkit.scenario.models import (  # noqa: F401
     KNOWN_AIRCRAFT,
     MAX_PARAMS_DEPTH,

@@ -84,6 +84,23 @@ def scenario_from_bytes(raw: bytes, source: str = "<scenario>", base_dir: Path |
     return scenario_from_dict(data, source)
 
 
+def read_params_file(path: str | Path) -> dict[str, Any]:
+    """An attacker's hyper-parameters from a TOML file holding what ``[campaign.params]`` holds.
+
+    Raises:
+        ScenarioError: the file is missing, is not TOML, or holds what ``[campaign.params]`` refuses.
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: parameters file not found") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError) as err:
+        raise ScenarioError(f"{path}: not a readable TOML file of [campaign.params] keys: {err}") from None
+    scenario_from_dict({"campaign": {"params": data}}, str(path))  # the rules of [campaign.params]
+    return data
+
+
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a TOML scenario file.
 

@@ -1,0 +1,58 @@
+"""Coverage of a search box when the fitness is flat: a scrambled low-discrepancy sequence.
+
+A climb on the lanes' discrepancy d sees nothing of a defect that gives no signal until it fails:
+every candidate scores within a tolerance of zero, and the climber's next generation is chosen by
+noise. A portfolio arm with ``flat = "sobol"`` or ``"halton"`` (:mod:`ast_toolkit.agents.portfolio`)
+spends such generations covering its parameterisation's box [-1, 1]^dim on purpose, with scipy's
+quasi-Monte Carlo engines (``scipy.stats.qmc.Sobol``, ``scipy.stats.qmc.Halton``, scrambled), and
+hands back to its climber once a generation shows a spread.
+
+A :class:`Cover` is a function of its seed and of how many points it has drawn, which is all its
+checkpoint holds (a restored cover fast-forwards a fresh engine).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from scipy.stats import qmc
+
+#: What an arm does with a generation after a flat one: climb on (its attacker's own ask), or cover.
+FLAT_MODES = ("climb", "sobol", "halton")
+
+
+class Cover:
+    """A scrambled Sobol' or Halton sequence over [-1, 1]^dim.
+
+    Args:
+        method: ``"sobol"`` or ``"halton"``.
+        dim: the box's dimension.
+        seed: the scrambling's seed (a ``numpy.random.SeedSequence``).
+        drawn: points already drawn (a restored cover continues after them).
+    """
+
+    def __init__(self, method: str, dim: int, seed: np.random.SeedSequence, drawn: int = 0):
+        if method not in ("sobol", "halton"):
+            raise ValueError(f"coverage method {method!r}; allowed: sobol, halton")
+        rng = np.random.default_rng(seed)
+        self.engine = qmc.Sobol(dim, scramble=True, rng=rng) if method == "sobol" else qmc.Halton(
+            dim, scramble=True, rng=rng)
+        self.drawn = 0
+        if drawn:
+            self.engine.fast_forward(drawn)
+            self.drawn = drawn
+
+    def draw(self, n: int) -> np.ndarray:
+        """The next ``n`` points, (n, dim) in [-1, 1]."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # Sobol's balance note for n not a power of 2
+            u = self.engine.random(n)
+        self.drawn += n
+        return 2.0 * u - 1.0
+
+
+def is_flat(fitness: np.ndarray, valid: np.ndarray, tol: float) -> bool:
+    """True when every valid fitness is within ``tol`` of zero (no valid one: not flat)."""
+    f = np.asarray(fitness, dtype=np.float64)[np.asarray(valid, dtype=bool)]
+    return bool(f.size) and bool(np.all(np.abs(f) <= tol))
