@@ -134,16 +134,20 @@ def test_the_default_scenario_flies_the_portfolio_and_its_example_arms_are_the_d
     arms = tomllib.loads(uncommented)["campaign"]["params"]["arms"]
     assert PortfolioConfig(arms=arms) == PortfolioConfig()
     assert [(a.agent, a.policy, a.share) for a in PortfolioConfig().arms] == [
-        ("cmaes", "fourier", 1.0), ("cmaes", "tone", 1.0), ("random", "event", 2.0)]
+        ("cmaes", "fourier", 1.0), ("cmaes", "tone", 1.0), ("random", "event", 2.0), ("random", "square", 1.0),
+        ("random", "pulse", 1.0)]
+    assert [a.flat for a in PortfolioConfig().arms] == ["sobol", "sobol", "climb", "climb", "climb"]
+    assert [a.corners for a in PortfolioConfig().arms] == [False, True, False, False, False]
     assert tomllib.loads(text)["campaign"]["agent"] == "portfolio"
     # Generations of 12 (cmaes, dimension 18), 7 (cmaes, dimension 3) and 10 (random): episodes per
-    # share after each: [12, 0, 0] [12, 7, 0] [12, 7, 5] [12, 7, 10] [12, 14, 10] [12, 14, 15].
+    # share after each: [12, 0, 0, 0, 0] [12, 7, 0, 0, 0] [12, 7, 5, 0, 0] [12, 7, 5, 10, 0]
+    # [12, 7, 5, 10, 10] [12, 7, 10, 10, 10] [12, 14, 10, 10, 10] [12, 14, 15, 10, 10].
     agent = make_agent("portfolio", {}, SPACE, 0)
     order = []
-    for _ in range(6):
+    for _ in range(8):
         _tell_all(agent)
         order.append(agent.spaces[agent.current])
-    assert order == ["fourier", "tone", "event", "event", "tone", "event"]
+    assert order == ["fourier", "tone", "event", "square", "pulse", "event", "tone", "event"]
 
 
 def test_a_bad_arm_in_the_scenario_file_is_one_line_naming_the_file_and_key(tmp_path):
@@ -153,7 +157,7 @@ def test_a_bad_arm_in_the_scenario_file_is_one_line_naming_the_file_and_key(tmp_
     from ast_toolkit.scenario import default_scenario_toml
 
     text = default_scenario_toml().replace(
-        '# arms = [\n#     { agent = "cmaes", policy = "fourier", share = 1.0 },\n',
+        '# arms = [\n#     { agent = "cmaes", policy = "fourier", share = 1.0, flat = "sobol" },\n',
         'arms = [\n    { agent = "cmaes", policy = "fourier", share = 1.0 },\n    { agent = "random", share = -1 },\n]\n#', 1)
     assert 'agent = "random", share = -1' in text  # the example was found and replaced
     bad = tmp_path / "bad.toml"
@@ -179,7 +183,8 @@ def test_run_json_names_the_arms_as_the_campaigns_policy(tmp_path):
     info = json.loads((tmp_path / "run" / "run.json").read_text())
     assert info["agent"] == "portfolio" and info["policy"] == "arms random/mlp, cmaes/tone; shares 1, 3"
     default = make_agent("portfolio", {}, SPACE, 0)
-    assert default.policy_label == "arms cmaes/fourier, cmaes/tone, random/event; shares 1, 1, 2"
+    assert default.policy_label == ("arms cmaes/fourier+sobol, cmaes/tone+corners+sobol, random/event, random/square, "
+                                    "random/pulse; shares 1, 1, 2, 1, 1")
     assert make_agent("cmaes", {}, parameterisation("tone"), 0).policy_label == "tone"
     assert len((tmp_path / "run" / "episodes.csv").read_text().splitlines()) == 2  # one generation of random's 1
 
@@ -201,7 +206,7 @@ def test_a_checkpoint_of_other_arms_is_refused_before_anything_is_read():
     state = old.state_dict()
     new = make_agent("portfolio", {}, SPACE, 0)
     with pytest.raises(OlderCheckpointError, match=r"arms \(random/mlp, cmaes/event\) are not those .* "
-                                                   r"\(cmaes/fourier, cmaes/tone, random/event\)"):
+                                                   r"\(cmaes/fourier\+sobol, cmaes/tone\+corners\+sobol, random/event, random/square, random/pulse\)"):
         new.check_state(state)
     # A checkpoint written before the arms were recorded: told apart by its arms' attackers.
     legacy = {**state, "agent": {k: v for k, v in state["agent"].items() if k != "arm_names"}}
@@ -236,7 +241,7 @@ def test_the_attackers_listing_shows_the_default_arms():
 
     result = CliRunner().invoke(app, ["agents"], env={"COLUMNS": "400"})
     assert result.exit_code == 0 and "PydanticUndefined" not in result.output
-    assert "arms=[{'agent': 'cmaes', 'policy': 'fourier'}" in result.output
+    assert "arms=[{'agent': 'cmaes', 'policy': 'fourier', 'flat': 'sobol'}" in result.output
 
 
 COVER_ARMS = [{"agent": "cmaes", "policy": "tone", "params": {"population": 4}, "flat": "sobol", "flat_tol": 0.1},
@@ -255,8 +260,8 @@ def _flat_until(agent, generations, spread_at=None):
 
 
 def test_an_arm_covers_its_box_with_sobol_points_while_its_fitness_is_flat():
-    from ast_toolkit.agents.coverage import Cover
     import ast_toolkit.seeds as seeds
+    from ast_toolkit.agents.coverage import Cover
 
     agent = make_agent("portfolio", {"arms": COVER_ARMS}, SPACE, 0)
     asked = _flat_until(agent, 8)  # arm 0 flies generations 0, 3, 5 and 7
@@ -300,3 +305,48 @@ def test_a_climbing_arm_is_told_every_flat_generation_as_before():
     assert not any(cover for _, cover, _ in _flat_until(agent, 6))
     assert agent.arms[0].generation == 3
     assert "cover" not in agent.state_dict()["agent"]
+
+
+def test_corners_are_the_boundary_values_of_the_box():
+    from ast_toolkit.agents.coverage import corners
+
+    c = corners(3)
+    assert c.shape == (8, 3) and set(np.unique(c)) == {-1.0, 1.0}
+    assert len({tuple(r) for r in c}) == 8 and c[0].tolist() == [-1, -1, -1] and c[-1].tolist() == [1, 1, 1]
+    for bad in (0, 7):
+        with pytest.raises(ValueError, match="allowed: 1 to 6"):
+            corners(bad)
+
+
+def test_an_arm_flies_its_corners_first_and_its_climber_is_not_told():
+    arms = [{**COVER_ARMS[0], "corners": True}, COVER_ARMS[1]]
+    agent = make_agent("portfolio", {"arms": arms}, SPACE, 0)
+    plain = make_agent("portfolio", {"arms": [{**COVER_ARMS[0], "flat": "climb"}, COVER_ARMS[1]]}, SPACE, 0)
+    first = agent.ask()
+    assert agent.cornering and [c.theta.tolist() for c in first] == corners_of(3)
+    assert all(c.extra["space"] == "tone" and c.group == "cmaes" for c in first)
+    agent.tell([Result(float(np.sum(c.theta))) for c in first])  # a spread: no cover after it
+    assert agent.arms[0].generation == 0 and agent.episodes == [8, 0]
+    asked = _flat_until(agent, 4)  # random thrice (3 episodes each, to pass 8), then the arm's own climb
+    own = [cands for arm, cover, cands in asked if arm == 0]
+    mine = plain.ask()  # the same arm without corners: its first generation is the same
+    assert [c.theta.tolist() for c in own[0]] == [c.theta.tolist() for c in mine]
+    state = json.loads(json.dumps(agent.state_dict()))
+    assert state["agent"]["arm_names"] == ["cmaes/tone+corners+sobol", "random/square"]
+    assert state["agent"]["corners_next"] == [False, None]
+    restored = make_agent("portfolio", {"arms": arms}, SPACE, 3)
+    restored.load_state_dict(state)
+    assert not restored.ask() or not restored.cornering
+
+
+def corners_of(dim):
+    from ast_toolkit.agents.coverage import corners
+
+    return corners(dim).tolist()
+
+
+def test_corners_of_a_large_or_unbounded_box_are_refused_naming_the_key():
+    for policy, why in (("fourier", "unbounded"), ("square", "9 dimensions")):
+        with pytest.raises(AgentError, match=rf"campaign\.params\.arms\[0\]\.corners = true: the corners of "
+                                             rf"'{policy}' \({why}\)"):
+            make_agent("portfolio", {"arms": [{"agent": "cmaes", "policy": policy, "corners": True}]}, SPACE, 0)

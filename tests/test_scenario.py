@@ -148,7 +148,7 @@ def test_the_documented_default_is_generated_from_the_models():
     assert "# Start height above ground, ft. Allowed: 200.0 to 3000.0.\nh_agl_ft = 1000.0\n" in text
     assert "# Discrepancy threshold on d, deg. Allowed: > 0.0 and <= 30.0.\nthreshold_deg = 4.0\n" in text
     assert "# Budget in simulated seconds; 0 = no limit. Allowed: >= 0.0." in text
-    assert '# policy = "mlp"\n' in text and "[campaign.params]\n# arms = [\n#     { agent = \"cmaes\", policy = \"fourier\", share = 1.0 },\n" in text
+    assert '# policy = "mlp"\n' in text and "[campaign.params]\n# arms = [\n#     { agent = \"cmaes\", policy = \"fourier\", share = 1.0, flat = \"sobol\" },\n" in text
     field = Scenario.model_fields["aircraft"].annotation.model_fields["h_agl_ft"]
     assert field.description == "Start height above ground, ft."
 

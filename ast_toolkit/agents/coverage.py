@@ -7,6 +7,11 @@ spends such generations covering its parameterisation's box [-1, 1]^dim on purpo
 quasi-Monte Carlo engines (``scipy.stats.qmc.Sobol``, ``scipy.stats.qmc.Halton``, scrambled), and
 hands back to its climber once a generation shows a spread.
 
+The boundary values come first where a box is small: :func:`corners` gives its 2^dim corners (every
+coordinate at -1 or +1), the extremes a robustness test plan tries before anything between them
+(full authority, the top frequency, the largest delay), which an arm with ``corners = true`` flies
+as its first generation.
+
 A :class:`Cover` is a function of its seed and of how many points it has drawn, which is all its
 checkpoint holds (a restored cover fast-forwards a fresh engine).
 """
@@ -20,6 +25,17 @@ from scipy.stats import qmc
 
 #: What an arm does with a generation after a flat one: climb on (its attacker's own ask), or cover.
 FLAT_MODES = ("climb", "sobol", "halton")
+#: The largest box whose corners an arm flies (2^6 = 64 candidates).
+MAX_CORNER_DIM = 6
+
+
+def corners(dim: int) -> np.ndarray:
+    """The 2^dim corners of [-1, 1]^dim, (2^dim, dim): the boundary values of every coordinate, in
+    binary order (the first coordinate alternating slowest)."""
+    if not 1 <= dim <= MAX_CORNER_DIM:
+        raise ValueError(f"corners of a box of {dim} dimensions; allowed: 1 to {MAX_CORNER_DIM}")
+    bits = (np.arange(2**dim)[:, None] >> np.arange(dim - 1, -1, -1)[None, :]) & 1
+    return 2.0 * bits - 1.0
 
 
 class Cover:

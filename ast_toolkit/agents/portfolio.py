@@ -10,9 +10,17 @@ mismatch, whose near misses hold d far below the threshold: CMA-ES on ``event`` 
 episodes, while random event-timed candidates trip it about once in 70 (13 trips in 920 episodes
 over five campaigns, from 4 in 150 to none in 260). The portfolio runs several attackers side by side, each on its own
 parameterisation and with its own state, and gives each generation to the arm that has used the
-least of its share of the episodes so far (ties: the first arm). The default arms are those three
-(:func:`_default_arms`), with half of the episodes to the event arm: all three mechanisms within
-148, 272 and 525 episodes in the 3 seeds.
+least of its share of the episodes so far (ties: the first arm).
+
+The default arms (:func:`_default_arms`) are those three and two of the input families engineers
+test first (:mod:`ast_toolkit.policies.families`): random square waves and bang-bang, and random
+steps, pulses and doublets, for the defects that give no signal until an input crosses a line (a
+limiter one lane reaches, a mode threshold one lane crosses), where a climb on d has nothing to
+follow. The two CMA-ES arms cover their box by a scrambled Sobol' sequence after a generation
+whose fitness is flat (``flat = "sobol"``). Shares 1, 1, 2, 1, 1: a third of the episodes to the
+event arm, a sixth to each other. They are chosen on the mutation benchmark's tuning half and
+scored on its held-out half (reports/benchmarks/mutants/); the earlier default, the first three
+arms with shares 1, 1, 2 and no coverage, is reachable by naming them in ``arms``.
 
 Configuration (``[campaign.params]``)::
 
@@ -43,7 +51,6 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 import ast_toolkit.seeds as seeds
-
 from ast_toolkit.agents.base import (
     AGENTS,
     Agent,
@@ -54,7 +61,7 @@ from ast_toolkit.agents.base import (
     Result,
     register,
 )
-from ast_toolkit.agents.coverage import Cover, is_flat
+from ast_toolkit.agents.coverage import MAX_CORNER_DIM, Cover, corners, is_flat
 from ast_toolkit.agents.torch_codec import OlderCheckpointError
 
 
@@ -76,16 +83,23 @@ class ArmConfig(BaseModel):
     scrambled Sobol' or Halton sequence, as many as that generation held, until one shows a spread"""
     flat_tol: float = Field(0.1, ge=0.0, le=1000.0)
     """the tolerance of a flat generation, in fitness units (deg of d for the default objective)"""
+    corners: bool = False
+    """fly the corners of its box first: one generation of the 2^dim boundary values (every
+    coordinate at -1 or +1; a box of at most 6 dimensions), before its attacker's first, not told to
+    its attacker"""
 
 
 def _default_arms() -> list[ArmConfig]:
-    return [ArmConfig(agent="cmaes", policy="fourier"), ArmConfig(agent="cmaes", policy="tone"),
-            ArmConfig(agent="random", policy="event", share=2.0)]
+    return [ArmConfig(agent="cmaes", policy="fourier", flat="sobol"),
+            ArmConfig(agent="cmaes", policy="tone", flat="sobol", corners=True),
+            ArmConfig(agent="random", policy="event", share=2.0),
+            ArmConfig(agent="random", policy="square"), ArmConfig(agent="random", policy="pulse")]
 
 
 class PortfolioConfig(AgentConfig):
     arms: list[ArmConfig] = Field(default_factory=_default_arms, min_length=1, max_length=16)
-    """the attackers, in order (default: cmaes on fourier, cmaes on tone, random on event; shares 1, 1, 2)"""
+    """the attackers, in order (default: cmaes on fourier and on tone, each covering by Sobol' after a flat
+    generation; random on event, square and pulse; shares 1, 1, 2, 1, 1)"""
 
 
 @register
@@ -117,6 +131,11 @@ class Portfolio(Agent):
             arm_seed = int(rng.integers(2**31 - 1))
             arm_rng = np.random.default_rng(np.random.SeedSequence([arm_seed, i]))
             self.covers.append(None if arm.flat == "climb" else (arm.flat, sub.dim, arm_seed))
+            if arm.corners and not (sub.bounded and sub.dim <= MAX_CORNER_DIM):
+                raise AgentParamsError(
+                    f"attacker {self.name!r}: {where}.corners = true: the corners of {sub.name!r} "
+                    f"({'unbounded' if not sub.bounded else f'{sub.dim} dimensions'}) cannot be flown; "
+                    f"allowed: a bounded parameterisation of at most {MAX_CORNER_DIM} dimensions (tone)")
             try:
                 self.arms.append(cls(dict(arm.params), sub, arm_rng))
             except AgentError as err:
@@ -131,6 +150,9 @@ class Portfolio(Agent):
         self.flat_next = [False] * len(self.arms)  # the arm's last generation was flat
         self.last_size = [0] * len(self.arms)
         self.covering = False  # the generation asked is a cover, not the arm's own
+        # per arm: its corners are still to fly (None: it flies none)
+        self.corners_next: list[bool | None] = [True if a.corners else None for a in self.config.arms]
+        self.cornering = False  # the generation asked is the arm's corners
         self.append_only = tuple(f"arm{i}.{k}" for i, a in enumerate(self.arms) for k in a.append_only)
 
     @staticmethod
@@ -150,7 +172,8 @@ class Portfolio(Agent):
 
     @property
     def policy_label(self) -> str:
-        """``arms cmaes/fourier, cmaes/tone, random/event; shares 1, 1, 2`` for the default arms."""
+        """The arms and their shares; for the default arms ``arms cmaes/fourier+sobol, cmaes/tone+sobol,
+        random/event, random/square, random/pulse; shares 1, 1, 2, 1, 1``."""
         return f"arms {', '.join(self._arm_names())}; shares " + ", ".join(f"{a.share:g}" for a in self.config.arms)
 
     @property
@@ -166,7 +189,11 @@ class Portfolio(Agent):
         label = self.config.arms[i].agent if [a.agent for a in self.config.arms].count(
             self.config.arms[i].agent) == 1 else f"{self.config.arms[i].agent}-{i}"
         cover = self.covers[i]
-        self.covering = cover is not None and self.flat_next[i] and self.last_size[i] > 0
+        self.cornering = bool(self.corners_next[i])
+        self.covering = not self.cornering and cover is not None and self.flat_next[i] and self.last_size[i] > 0
+        if self.cornering:
+            return [Candidate(theta, {"space": self.spaces[i]}, group=label)
+                    for theta in corners(self.arms[i].space.dim)]
         if self.covering:
             return [Candidate(theta, {"space": self.spaces[i]}, group=label) for theta in cover.draw(self.last_size[i])]
         asked = self.arms[i].ask()
@@ -179,6 +206,9 @@ class Portfolio(Agent):
         i = self.current
         self.episodes[i] += len(results)
         flat = is_flat(fitness, np.array([r.valid for r in results]), self.config.arms[i].flat_tol)
+        if self.cornering:  # the boundary values: the arm's own climb has not begun
+            self.corners_next[i] = False
+            return {f"portfolio/arm{i}/corners_best_fitness": float(np.max(fitness)), "portfolio/arm": float(i)}
         if self.covering:  # the arm's own state stays where its climb left it
             self.flat_next[i] = flat
             return {f"portfolio/arm{i}/cover_best_fitness": float(np.max(fitness)), "portfolio/arm": float(i)}
@@ -201,10 +231,13 @@ class Portfolio(Agent):
             state["cover"] = {"flat_next": list(self.flat_next), "last_size": list(self.last_size),
                               "drawn": [0 if c is None else c.drawn for c in self.covers],
                               "seeds": [None if c is None else c[2] for c in self._cover_args]}
+        if any(c is not None for c in self.corners_next):
+            state["corners_next"] = list(self.corners_next)
         return state
 
     def _arm_names(self) -> list[str]:
-        return [f"{arm.name}/{space}" + ("" if c.flat == "climb" else f"+{c.flat}")
+        return [f"{arm.name}/{space}" + ("+corners" if c.corners else "")
+                + ("" if c.flat == "climb" else f"+{c.flat}")
                 for arm, space, c in zip(self.arms, self.spaces, self.config.arms, strict=True)]
 
     def check_state(self, state: dict[str, Any]) -> None:
@@ -218,9 +251,9 @@ class Portfolio(Agent):
             started = ", ".join(have) if have is not None else ", ".join(str(a) for a in agents)
             raise OlderCheckpointError(
                 f"the checkpoint's portfolio arms ({started}) are not those this version builds from the run's "
-                f"scenario ({', '.join(want)}): the run was started when the default arms were others (go_explore, "
-                "cmaes/fourier, map_elites/event), so this version cannot resume it; start it again, or resume "
-                "it with the version that started it")
+                f"scenario ({', '.join(want)}): the run was started with other arms (the default arms differ between "
+                "versions), so this version cannot resume it; start it again, or resume it with the version "
+                "that started it")
 
     def _load(self, state: dict[str, Any]) -> None:
         self.check_state({"agent": state})
@@ -231,6 +264,8 @@ class Portfolio(Agent):
             for key in arm.append_only:
                 inner[key] = state[f"arm{i}.{key}"]
             arm.load_state_dict({**s, "agent": inner})
+        if "corners_next" in state:
+            self.corners_next = [None if b is None else bool(b) for b in state["corners_next"]]
         cover = state.get("cover")
         if cover is not None:
             self.flat_next = [bool(b) for b in cover["flat_next"]]

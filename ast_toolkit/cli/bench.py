@@ -218,7 +218,7 @@ def bench_mutants_cmd(
     out: Annotated[Path | None, typer.Option(help="folder for mutants.md, mutants.csv and mutants_score.csv (default: --runs)")] = None,
     runs: Annotated[Path | None, typer.Option(help="folder of the run folders, RUNS/<entry>/<attacker>/seed-<s> (default runs/bench-mutants)")] = None,
     workers: Annotated[int, typer.Option(min=0, help="rollout worker processes; 1 = in this process, 0 = one per core")] = 1,
-    params: Annotated[Path | None, typer.Option(help="TOML file of the attackers' hyper-parameters, as a scenario's [campaign.params] holds them (e.g. a portfolio's [[arms]]), for every campaign (default: each attacker's defaults)")] = None,
+    params: Annotated[Path | None, typer.Option(help="TOML file of the attackers' hyper-parameters, as a scenario's campaign.params table holds them (e.g. a portfolio's arms list), for every campaign (default: each attacker's defaults)")] = None,
 ) -> None:
     """Mutation score: per attacker, the planted MON differences it trips (a campaign per mutant and
     seed, stopped at its first trip or the budget), the episodes it took, the cause named against the

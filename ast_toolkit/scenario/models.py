@@ -417,10 +417,13 @@ class CampaignConfig(_Section):
         dict, "The attacker's hyper-parameters, by name; each attacker checks its own (an unknown or bad key "
         'is an error naming it). `ast-toolkit agents` lists every attacker\'s keys and defaults. Numbers must '
         "be finite. The default attacker, portfolio, takes arms, a list of tables (agent, policy, params, "
-        "share); left out, its arms are those of the example below (uncommented, it flies the same campaign).",
-        example={"arms": [{"agent": "cmaes", "policy": "fourier", "share": 1.0},
-                          {"agent": "cmaes", "policy": "tone", "share": 1.0},
-                          {"agent": "random", "policy": "event", "share": 2.0}]})
+        "share, flat, corners); left out, its arms are those of the example below (uncommented, it flies the same "
+        "campaign).",
+        example={"arms": [{"agent": "cmaes", "policy": "fourier", "share": 1.0, "flat": "sobol"},
+                          {"agent": "cmaes", "policy": "tone", "share": 1.0, "flat": "sobol", "corners": True},
+                          {"agent": "random", "policy": "event", "share": 2.0},
+                          {"agent": "random", "policy": "square", "share": 1.0},
+                          {"agent": "random", "policy": "pulse", "share": 1.0}]})
 
     @field_validator("address", mode="after")
     @classmethod
