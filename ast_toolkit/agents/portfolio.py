@@ -17,7 +17,9 @@ test first (:mod:`ast_toolkit.policies.families`): random square waves and bang-
 steps, pulses and doublets, for the defects that give no signal until an input crosses a line (a
 limiter one lane reaches, a mode threshold one lane crosses), where a climb on d has nothing to
 follow. The two CMA-ES arms cover their box by a scrambled Sobol' sequence after a generation
-whose fitness is flat (``flat = "sobol"``). Shares 1, 1, 2, 1, 1: a third of the episodes to the
+whose fitness is flat (``flat = "sobol"``), and the tone arm flies the 8 corners of its box first
+(``corners = true``: full amplitude, the top frequency, the largest delay), the boundary values a
+robustness test plan tries first. Shares 1, 1, 2, 1, 1: a third of the episodes to the
 event arm, a sixth to each other. They are chosen on the mutation benchmark's tuning half and
 scored on its held-out half (reports/benchmarks/mutants/); the earlier default, the first three
 arms with shares 1, 1, 2 and no coverage, is reachable by naming them in ``arms``.
