@@ -67,7 +67,8 @@ _H, _WOW, _COM, _MON = (_NAMES.index(n) for n in ("h_agl_ft", "main_wow", "com_m
 _PHASE_KEYS = ("trigger", "height_ft", "offset_s", "u", "duration_s")
 
 
-def _number(where: str, value: Any, lo: float, hi: float) -> float:
+def number_in_range(where: str, value: Any, lo: float, hi: float) -> float:
+    """``value`` as a float when it is a finite number in [lo, hi]; else a ValueError naming ``where``."""
     if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
         raise ValueError(f"{where}={value!r}: must be a finite number")
     if not lo <= value <= hi:
@@ -83,10 +84,10 @@ def _phase(i: int, phase: Any) -> dict[str, Any]:
         raise ValueError(f"phases[{i}].trigger={phase['trigger']!r}: must be one of {', '.join(TRIGGERS)}")
     return {
         "trigger": phase["trigger"],
-        "height_ft": _number(f"phases[{i}].height_ft", phase["height_ft"], 0.0, HEIGHT_MAX_FT),
-        "offset_s": _number(f"phases[{i}].offset_s", phase["offset_s"], 0.0, OFFSET_MAX_S),
-        "u": _number(f"phases[{i}].u", phase["u"], -1.0, 1.0),
-        "duration_s": _number(f"phases[{i}].duration_s", phase["duration_s"], 0.0, DURATION_MAX_S),
+        "height_ft": number_in_range(f"phases[{i}].height_ft", phase["height_ft"], 0.0, HEIGHT_MAX_FT),
+        "offset_s": number_in_range(f"phases[{i}].offset_s", phase["offset_s"], 0.0, OFFSET_MAX_S),
+        "u": number_in_range(f"phases[{i}].u", phase["u"], -1.0, 1.0),
+        "duration_s": number_in_range(f"phases[{i}].duration_s", phase["duration_s"], 0.0, DURATION_MAX_S),
     }
 
 
@@ -109,8 +110,8 @@ class EventPolicy(Policy):
         if not isinstance(phases, list) or not phases:
             raise ValueError("phases must be a non-empty list")
         self.phases = [_phase(i, p) for i, p in enumerate(phases)]
-        self.delay = _number("delay", delay, -1.0, 1.0)
-        _number("frame_s", frame_s, 1e-6, 1.0)
+        self.delay = number_in_range("delay", delay, -1.0, 1.0)
+        number_in_range("frame_s", frame_s, 1e-6, 1.0)
         self.frame_s = frame_s
         self._kind = [TRIGGERS.index(p["trigger"]) for p in self.phases]
         self._height = [p["height_ft"] for p in self.phases]

@@ -44,13 +44,13 @@ and the last is the delay (-1 no MON delay, +1 ``fcc.max_delay_s``). Between the
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
 from ast_toolkit.contract import OBSERVATION, Mode
 from ast_toolkit.policies.base import DEFAULT_FRAME_S, Policy
+from ast_toolkit.policies.event import number_in_range as _number
 
 #: The trigger kinds, in the order of the bins of a family's trigger coordinate.
 TRIGGERS = ("start", "height", "flare", "contact", "com_mode", "mon_mode")
@@ -75,14 +75,6 @@ PULSE_SHAPES = ("step", "pulse", "doublet")
 _NAMES = [n for n, _ in OBSERVATION]
 _SCALE = dict(OBSERVATION)
 _H, _WOW, _COM, _MON = (_NAMES.index(n) for n in ("h_agl_ft", "main_wow", "com_mode", "mon_mode"))
-
-
-def _number(where: str, value: Any, lo: float, hi: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ValueError(f"{where}={value!r}: must be a finite number")
-    if not lo <= value <= hi:
-        raise ValueError(f"{where}={value!r}: must be between {lo:g} and {hi:g}")
-    return float(value)
 
 
 def _count(where: str, value: Any, lo: int, hi: int) -> int:
