@@ -31,6 +31,7 @@ __all__ = [
     "base",
     "branch",
     "event",
+    "families",
     "nominal",
     "params",
     "policy_from_spec",
