@@ -174,8 +174,8 @@ class Portfolio(Agent):
 
     @property
     def policy_label(self) -> str:
-        """The arms and their shares; for the default arms ``arms cmaes/fourier+sobol, cmaes/tone+sobol,
-        random/event, random/square, random/pulse; shares 1, 1, 2, 1, 1``."""
+        """The arms and their shares; for the default arms ``arms cmaes/fourier+sobol,
+        cmaes/tone+corners+sobol, random/event, random/square, random/pulse; shares 1, 1, 2, 1, 1``."""
         return f"arms {', '.join(self._arm_names())}; shares " + ", ".join(f"{a.share:g}" for a in self.config.arms)
 
     @property
