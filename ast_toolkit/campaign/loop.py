@@ -145,7 +145,8 @@ class Campaign:
 
         c = self.scenario.campaign
         name = c.policy or (AGENTS[c.agent].default_policy if c.agent in AGENTS else "mlp")
-        return parameterisation(name, hidden=c.hidden, harmonics=c.harmonics, frame_s=self.scenario.fcc.frame_s)
+        return parameterisation(name, hidden=c.hidden, harmonics=c.harmonics, frame_s=self.scenario.fcc.frame_s,
+                                parity=c.parity_input)
 
     # -- run folder ---------------------------------------------------------------------------
 

@@ -7,6 +7,8 @@ A :class:`Parameterisation` turns a flat vector ``theta`` (shape ``(dim,)``) int
   the two actions; with 16 hidden units it has 17*16 + 16 + 16*2 + 2 = 322 weights. The forward
   pass is numpy, inside the rollout.
 * ``linear``: a closed-loop ``tanh(M s + c)``, 2 * 17 + 2 = 36 weights (ARS's policy class).
+* With ``parity`` (the scenario's ``campaign.parity_input``), ``mlp`` and ``linear`` also see the
+  frame's parity (+1 on even frames, -1 on odd) as an 18th input: 338 and 38 weights.
 * ``fourier``: an open-loop signal of time, ``u(t) = tanh(c0 + sum_k a_k sin(2 pi f_k t) + b_k
   cos(2 pi f_k t))`` and the same for the delay, over ``harmonics`` frequencies spaced
   logarithmically from ``f_min_hz`` (0.2 Hz) to ``f_max_hz``: by default 45 Hz, or 0.9 x the
@@ -77,51 +79,76 @@ def _normaliser(obs_mean, obs_std) -> tuple[np.ndarray | None, np.ndarray | None
 
 
 class LinearPolicy(Policy):
-    """a = tanh(M s' + c), s' = (s - obs_mean) / obs_std when given; weights [M (2, obs), c]."""
+    """a = tanh(M s' + c), s' = (s - obs_mean) / obs_std when given; weights [M (2, inputs), c].
+    ``parity`` appends the frame's parity (+1 even, -1 odd) to s', as :class:`MLPPolicy` does."""
 
     kind = "linear"
 
     def __init__(self, weights: list[float] | np.ndarray, obs_mean: list[float] | None = None,
-                 obs_std: list[float] | None = None):
+                 obs_std: list[float] | None = None, parity: bool = False):
         w = np.asarray(weights, dtype=np.float64)
-        n = ACTION_DIM * (OBS_DIM + 1)
+        self.parity = bool(parity)
+        n_in = OBS_DIM + int(self.parity)
+        n = ACTION_DIM * (n_in + 1)
         if w.shape != (n,):
-            raise ValueError(f"a linear policy has {n} weights, got shape {w.shape}")
-        self.m = w[: ACTION_DIM * OBS_DIM].reshape(ACTION_DIM, OBS_DIM)
-        self.c = w[ACTION_DIM * OBS_DIM :]
+            raise ValueError(f"a linear policy of {n_in} inputs has {n} weights, got shape {w.shape}")
+        self.m = w[: ACTION_DIM * n_in].reshape(ACTION_DIM, n_in)
+        self.c = w[ACTION_DIM * n_in :]
         self.mean, self.inv_std = _normaliser(obs_mean, obs_std)
+        self.k = 0
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.k = 0
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         if self.mean is not None:
             obs = (obs - self.mean) * self.inv_std
+        if self.parity:
+            obs = np.append(obs, 1.0 - 2.0 * (self.k & 1))
+            self.k += 1
         return np.tanh(self.m @ obs + self.c)
 
 
 class MLPPolicy(Policy):
-    """a = tanh(W2 tanh(W1 s' + b1) + b2), weights packed as [W1 (hidden, obs), b1, W2 (2, hidden), b2];
-    s' = (s - obs_mean) / obs_std when given."""
+    """a = tanh(W2 tanh(W1 s' + b1) + b2), weights packed as [W1 (hidden, inputs), b1, W2 (2, hidden), b2];
+    s' = (s - obs_mean) / obs_std when given.
+
+    ``parity``: the network also sees the frame's parity, +1 on the episode's even frames and -1 on
+    its odd ones, as one more input after the observation (W1 then has ``OBS_DIM + 1`` columns). A
+    network of smooth observations alone cannot alternate at the lane rate; with the parity input,
+    its weight on it is the amplitude of a lane-rate square wave.
+    """
 
     kind = "mlp"
 
     def __init__(self, weights: list[float] | np.ndarray, hidden: int = 16, obs_mean: list[float] | None = None,
-                 obs_std: list[float] | None = None):
+                 obs_std: list[float] | None = None, parity: bool = False):
         self.mean, self.inv_std = _normaliser(obs_mean, obs_std)
+        self.parity = bool(parity)
+        n_in = OBS_DIM + int(self.parity)
         w = np.asarray(weights, dtype=np.float64)
-        n = mlp_size(hidden)
+        n = mlp_size(hidden, n_in)
         if w.shape != (n,):
-            raise ValueError(f"an MLP with {hidden} hidden units has {n} weights, got shape {w.shape}")
+            raise ValueError(f"an MLP with {hidden} hidden units and {n_in} inputs has {n} weights, got shape {w.shape}")
         i = 0
-        self.w1 = w[i : i + hidden * OBS_DIM].reshape(hidden, OBS_DIM)
-        i += hidden * OBS_DIM
+        self.w1 = w[i : i + hidden * n_in].reshape(hidden, n_in)
+        i += hidden * n_in
         self.b1 = w[i : i + hidden]
         i += hidden
         self.w2 = w[i : i + ACTION_DIM * hidden].reshape(ACTION_DIM, hidden)
         i += ACTION_DIM * hidden
         self.b2 = w[i:]
+        self.k = 0
+
+    def reset(self, rng: np.random.Generator) -> None:
+        self.k = 0
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         if self.mean is not None:
             obs = (obs - self.mean) * self.inv_std
+        if self.parity:
+            obs = np.append(obs, 1.0 - 2.0 * (self.k & 1))
+            self.k += 1
         return np.tanh(self.w2 @ np.tanh(self.w1 @ obs + self.b1) + self.b2)
 
 
@@ -282,7 +309,7 @@ class Parameterisation:
 
 
 def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
-                     frame_s: float = DEFAULT_FRAME_S) -> Parameterisation:
+                     frame_s: float = DEFAULT_FRAME_S, parity: bool = False) -> Parameterisation:
     """The parameterisation ``name`` (one of :data:`PARAMETERISATIONS`) with its size settings.
 
     Args:
@@ -291,16 +318,19 @@ def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
         harmonics: frequencies of ``fourier``.
         frame_s: the scenario's frame period (``fcc.frame_s``), s: the signals' clock and the
             Nyquist limit of their frequencies.
+        parity: the closed-loop networks (``mlp``, ``linear``) also see the frame's parity
+            (:class:`MLPPolicy`); the other parameterisations ignore it.
     """
     f_top = top_frequency_hz(frame_s)  # passed explicitly, so every spec says its range
     if name == "mlp":
-        return Parameterisation("mlp", mlp_size(hidden), lambda th, **kw: MLPPolicy(th, hidden=hidden, **kw), 0.3,
-                                hidden=hidden)
+        return Parameterisation("mlp", mlp_size(hidden, OBS_DIM + int(parity)),
+                                lambda th, **kw: MLPPolicy(th, hidden=hidden, parity=parity, **kw), 0.3, hidden=hidden)
     if name == "gaussian_mlp":
         return Parameterisation("gaussian_mlp", gaussian_mlp_size(hidden),
                                 lambda th, **kw: _gaussian_or_given(th, hidden, **kw), 0.1, hidden=hidden)
     if name == "linear":
-        return Parameterisation("linear", ACTION_DIM * (OBS_DIM + 1), lambda th, **kw: LinearPolicy(th, **kw), 0.3)
+        return Parameterisation("linear", ACTION_DIM * (OBS_DIM + int(parity) + 1),
+                                lambda th, **kw: LinearPolicy(th, parity=parity, **kw), 0.3)
     if name == "fourier":
         return Parameterisation(
             "fourier", 2 * (1 + 2 * harmonics), lambda th, **kw: FourierPolicy(th, harmonics=harmonics, f_max_hz=f_top,
@@ -320,11 +350,11 @@ def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
         return Parameterisation("branch", len(SEGMENT_SHAPE), lambda th, **kw: branch_policy(th, frame_s, **kw), 0.5,
                                 bounded=True)
     if name == "portfolio":  # the portfolio attacker's arms, each on its own parameterisation
-        return _portfolio(hidden, harmonics, frame_s)
+        return _portfolio(hidden, harmonics, frame_s, parity)
     raise ValueError(f"unknown parameterisation {name!r}; allowed: {', '.join(PARAMETERISATIONS)}")
 
 
-def _portfolio(hidden: int, harmonics: int, frame_s: float) -> Parameterisation:
+def _portfolio(hidden: int, harmonics: int, frame_s: float, parity: bool = False) -> Parameterisation:
     """The ``portfolio`` parameterisation: a candidate names the parameterisation of its theta in its
     extra ``space`` (``make(theta, space="fourier")``); ``sub(name)`` gives that parameterisation."""
     spaces: dict[str, Parameterisation] = {}
@@ -333,7 +363,7 @@ def _portfolio(hidden: int, harmonics: int, frame_s: float) -> Parameterisation:
         if name == "portfolio":
             raise ValueError("a portfolio's arm cannot itself be a portfolio")
         if name not in spaces:
-            spaces[name] = parameterisation(name, hidden=hidden, harmonics=harmonics, frame_s=frame_s)
+            spaces[name] = parameterisation(name, hidden=hidden, harmonics=harmonics, frame_s=frame_s, parity=parity)
         return spaces[name]
 
     def make(theta: np.ndarray, space: str, **extra) -> Policy:

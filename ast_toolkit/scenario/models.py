@@ -367,6 +367,10 @@ class CampaignConfig(_Section):
     hidden: int = _field(16, "Hidden units of the mlp policy, and of each of the two layers of the SAC actor.",
                          ge=1, le=256)
     harmonics: int = _field(4, "Frequencies of the fourier policy (log-spaced, 0.2 to 45 Hz).", ge=1, le=32)
+    parity_input: bool = _field(
+        False, 'The closed-loop policies ("mlp", "linear") also see the frame\'s parity (+1 on even frames, -1 on '
+        "odd) as one more input, so that a network can alternate at the lane rate (the mlp then has 338 weights "
+        "with hidden = 16). The other policies ignore it.")
     episodes: int = _field(300, "Budget in episodes; 0 = no limit (then sim_seconds must be set).",
                            ge=0, le=10_000_000)
     sim_seconds: float = _field(0.0, "Budget in simulated seconds; 0 = no limit.", ge=0.0,
