@@ -305,3 +305,26 @@ def bench_mechanisms_cmd(
     md, csv_path = write_mechanism_tables(out, results, sc.name, command)
     typer.echo(md.read_text())
     console.print(f"written: {md}, {csv_path}", highlight=False)
+
+
+@bench_app.command("pca")
+def bench_pca_cmd(
+    runs: Annotated[list[Path], typer.Argument(help="folders of run folders, RUNS/<scenario>/<attacker>/seed-<s> (as bench mechanisms writes them)")],
+    out: Annotated[Path | None, typer.Option(help="folder for pca.md and pca.csv (default: the first RUNS)")] = None,
+) -> None:
+    """The ISSTA 2024 study's PCA views side by side with each attacker's: the explained-variance shares of
+    the first three components over the traced trips' action spectra and their 20 most rewarding states,
+    and how the three mechanisms separate. One row per attacker and parameterisation; reads the run
+    folders only."""
+    from ast_toolkit.analysis.rundata import ReportError
+    from ast_toolkit.experiments.pca import PcaError, attacker_pca, grouped_campaigns, write_pca_tables
+
+    out = out or runs[0]
+    command = _bench_command("pca", None, {"out": out}).replace("bench pca", "bench pca " + " ".join(map(str, runs)))
+    try:
+        rows = [attacker_pca(label, dirs) for label, dirs in grouped_campaigns(runs).items()]
+    except (PcaError, ReportError) as err:
+        fail(str(err))
+    md, csv_path = write_pca_tables(out, rows, command)
+    typer.echo(md.read_text())
+    console.print(f"written: {md}, {csv_path}", highlight=False)
