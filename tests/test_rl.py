@@ -66,6 +66,11 @@ def test_transitions_of_an_episode_keep_the_terminal_frame_only_when_terminal():
                                                    terminated=True), 3)
     assert list(r) == [0, 3, 6, 9] and list(done) == [0, 0, 0, 1] and list(s2[:3, 0]) == [1, 4, 7]
     assert episode_transitions(Result(0.0), 1) is None
+    # A monitor trip bootstraps from its own state when trip_terminal is off; landing stays terminal.
+    for reason, terminal, last in (("trip", True, 1), ("trip", False, 0), ("landed", False, 1)):
+        told = Result(0.0, observations=obs, actions=act, rewards=rew, terminated=True, end_reason=reason)
+        s, _, r, s2, done = episode_transitions(told, 3, trip_terminal=terminal)
+        assert list(done) == [0, 0, 0, last] and s2[-1, 0] == s[-1, 0] == 9.0
 
 
 def test_the_mixture_share_of_old_states_follows_one_minus_beta_to_the_k():

@@ -76,6 +76,8 @@ class Result:
         rewards: (T,) the extrinsic reward of each frame (d, deg), with transitions.
         terminated: the episode ended in a terminal state (trip, loss of control, landed), not on
             the time limit; with transitions.
+        end_reason: why the episode ended (``Episode.end_reason``: ``trip``, ``landed``,
+            ``time_limit``, ...); empty for an invalid episode.
     """
 
     fitness: float
@@ -89,6 +91,7 @@ class Result:
     actions: np.ndarray | None = None
     rewards: np.ndarray | None = None
     terminated: bool = False
+    end_reason: str = ""
 
 
 class AgentConfig(BaseModel):

@@ -396,7 +396,7 @@ class Leads(SAC):
         c, n = self.config, 0
         for i, r in enumerate(results):
             z = self.skill_of(i)
-            tr = episode_transitions(r, c.frame_stride)
+            tr = episode_transitions(r, c.frame_stride, c.trip_terminal)
             if tr is not None:
                 s, a, rew, s2, done = tr
                 self.buffer.add(with_skill(s, z, c.skills), a, rew, with_skill(s2, z, c.skills), done)

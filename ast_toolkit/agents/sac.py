@@ -397,14 +397,23 @@ class SACAgentConfig(SACConfig, _Generations):
     """cap on a generation's updates, so that a generation stays affordable on a CPU"""
     learning_starts: int = Field(1_000, ge=0, le=10_000_000)
     """transitions stored before the first update"""
+    trip_terminal: bool = True
+    """a monitor trip is a terminal state to the learner (done = 1: nothing after it). False: the
+    trip's last frame bootstraps from its own state (done = 0, s' = s), as if the episode flew on
+    in the state that tripped. With the per-frame reward d and the episode ending at the trip, a
+    terminal trip is worth a few frames of d while not tripping is worth d over the whole approach,
+    so the learner is taught to stay just below the threshold; bootstrapped, the trip is worth
+    d / (1 - gamma), the most a state can give"""
 
 
-def episode_transitions(result: Result, stride: int) -> tuple[np.ndarray, ...] | None:
+def episode_transitions(result: Result, stride: int, trip_terminal: bool = True) -> tuple[np.ndarray, ...] | None:
     """(s, a, r, s', done) of one told episode, every ``stride`` frames, or None without transitions.
 
     Frame t gives (obs[t], actions[t], rewards[t], obs[t + 1], 0). The last frame enters only when
     the episode ended in a terminal state (done = 1, s' = its own state, unused by the target); on
-    the time limit there is no next state to learn from.
+    the time limit there is no next state to learn from. With ``trip_terminal`` False, the last
+    frame of an episode that ended at a monitor trip enters with done = 0 (s' its own state, from
+    which the target bootstraps).
     """
     if not result.valid or result.observations is None or result.actions is None or result.rewards is None:
         return None  # an invalid episode never enters the replay buffer
@@ -414,7 +423,7 @@ def episode_transitions(result: Result, stride: int) -> tuple[np.ndarray, ...] |
         return None
     nxt = np.concatenate([obs[1:], obs[-1:]])
     done = np.zeros(n)
-    done[-1] = 1.0
+    done[-1] = 0.0 if (not trip_terminal and result.end_reason == "trip") else 1.0
     idx = np.arange(0, n - 1, stride)
     if result.terminated:
         idx = np.append(idx, n - 1)
@@ -478,7 +487,7 @@ class SAC(Agent):
         """Store the transitions of the told episodes; the number stored."""
         n = 0
         for r in results:
-            tr = episode_transitions(r, self.config.frame_stride)
+            tr = episode_transitions(r, self.config.frame_stride, self.config.trip_terminal)
             if tr is not None:
                 self.buffer.add(*tr)
                 n += len(tr[0])

@@ -406,6 +406,7 @@ class Campaign:
                     [o.episode["action_u"], o.episode["action_delay"]], axis=1),
                 rewards=None if f is None or o.observations is None else o.episode["d_deg"].copy(),
                 terminated=bool(f is not None and o.episode.end_reason != "time_limit"),
+                end_reason="" if f is None else o.episode.end_reason,
             )
             for o, f, desc in zip(outcomes, fitness, descs, strict=True)
         ]
