@@ -18,7 +18,7 @@ from ast_toolkit.contract import ORACLES, Event
 from ast_toolkit.evaluation.local import ProcessEvaluator, SerialEvaluator
 from ast_toolkit.fileio import atomic_write_text
 from ast_toolkit.measures.behaviour import DESCRIPTORS
-from ast_toolkit.runfolder import HISTORY_FILE
+from ast_toolkit.runfolder import HISTORY_FILE, read_episodes
 
 from .test_campaign import _rows, _short
 
@@ -69,6 +69,31 @@ def test_resume_refuses_an_edited_scenario_and_names_what_differs(run_copy, sect
     result = _resume(run_copy)
     _one_line_error(result, needle)
     assert (run_copy / "episodes.csv").read_text() == before  # nothing flown, nothing mixed
+
+
+def _settings_without(run_dir, key):
+    """The run folder as a version without ``key`` wrote it: its settings do not hold the key."""
+    from ast_toolkit.runfolder.files import write_settings
+
+    data = json.loads((run_dir / "settings.json").read_text())["settings"]
+    del data[key]
+    write_settings(run_dir, data)
+
+
+def test_a_run_from_a_version_without_a_key_resumes_while_the_key_holds_its_default(run_copy):
+    _settings_without(run_copy, "campaign.parity_input")
+    result = _resume(run_copy)
+    assert result.exit_code == 0, result.output
+    assert len(read_episodes(run_copy)[0]) == 12
+
+
+def test_a_run_from_a_version_without_a_key_is_refused_when_the_key_is_set(run_copy):
+    _settings_without(run_copy, "campaign.parity_input")
+    path = run_copy / "scenario.toml"
+    data = tomllib.loads(path.read_text())
+    data["campaign"]["parity_input"] = True
+    path.write_text(tomli_w.dumps(data))
+    _one_line_error(_resume(run_copy), "campaign.parity_input ('unset' -> True)")
 
 
 def test_the_settings_hash_leaves_out_the_keys_resume_may_change():

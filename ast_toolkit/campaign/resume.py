@@ -12,7 +12,7 @@ from ast_toolkit.runfolder import (
     read_settings,
     settings_hash,
 )
-from ast_toolkit.scenario import Scenario, ScenarioError, load_scenario
+from ast_toolkit.scenario import Scenario, ScenarioError, load_scenario, scenario_from_dict
 
 #: The scenario keys ``--resume`` may change: the budget and where the rollouts fly, never the search.
 RESUMABLE_KEYS = ("campaign.episodes", "campaign.sim_seconds", "campaign.workers", "campaign.backend",
@@ -34,10 +34,21 @@ def campaign_settings(scenario: Scenario) -> dict[str, Any]:
     return {k: v for k, v in _flatten(scenario.to_dict()).items() if k not in RESUMABLE_KEYS}
 
 
+def _default_settings() -> dict[str, Any]:
+    """The settings of a scenario that sets nothing (every key at its default)."""
+    return campaign_settings(scenario_from_dict({"name": "defaults"}))
+
+
 def check_settings(run_dir: Path, scenario: Scenario) -> None:
-    """Refuse a scenario.toml that is not the one the run started with (RESUMABLE_KEYS aside)."""
+    """Refuse a scenario.toml that is not the one the run started with (RESUMABLE_KEYS aside). A key
+    that the settings do not hold (the run was started by a version without it) is no difference
+    while it holds its default."""
     sha, before = read_settings(run_dir)
     now = campaign_settings(scenario)
+    if settings_hash(now) != sha:
+        # A key the run's version did not have, at its default, is the behaviour that version had.
+        defaults = _default_settings()
+        now = {k: v for k, v in now.items() if k in before or k not in defaults or v != defaults[k]}
     if settings_hash(now) != sha:
         differ = sorted(k for k in before.keys() | now.keys() if before.get(k, None) != now.get(k, None)
                         or (k in before) != (k in now))
