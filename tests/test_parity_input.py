@@ -31,6 +31,7 @@ def _parity_mlp(gain: float, delay: float = 3.0) -> np.ndarray:
 def test_sizes_and_the_spec():
     assert parameterisation("mlp").dim == mlp_size(HIDDEN) == 322
     assert parameterisation("mlp", parity=True).dim == 338
+    assert parameterisation("mlp", parity=True).label == "mlp + parity" and parameterisation("mlp").label == "mlp"
     assert parameterisation("linear").dim == 36 and parameterisation("linear", parity=True).dim == 38
     # The other parameterisations do not change.
     assert parameterisation("fourier", parity=True).dim == parameterisation("fourier").dim

@@ -208,8 +208,8 @@ class Agent:
     @property
     def policy_label(self) -> str:
         """What its candidates are, as run.json's ``policy`` and the reports name it: the
-        parameterisation's name (a portfolio: its arms)."""
-        return self.space.name
+        parameterisation's name (``mlp + parity`` with the parity input; a portfolio: its arms)."""
+        return self.space.label
 
     def check_state(self, state: dict[str, Any]) -> None:
         """Refuse a :meth:`state_dict` of another setting of this attacker before it is loaded (none here).

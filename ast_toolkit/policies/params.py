@@ -297,6 +297,7 @@ class Parameterisation:
         hidden: units per hidden layer of a network parameterisation (0 for the signals).
         sub: of the ``portfolio`` parameterisation only: ``sub(name)`` is the parameterisation
             ``name`` with the same size settings (its arms search those); None for the others.
+        parity: a closed-loop network that also sees the frame's parity (:class:`MLPPolicy`).
     """
 
     name: str
@@ -306,6 +307,12 @@ class Parameterisation:
     bounded: bool = False
     hidden: int = 0
     sub: Callable[[str], Parameterisation] | None = None
+    parity: bool = False
+
+    @property
+    def label(self) -> str:
+        """The name as run folders and reports show it: ``mlp + parity`` with the parity input."""
+        return f"{self.name} + parity" if self.parity else self.name
 
 
 def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
@@ -324,13 +331,14 @@ def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
     f_top = top_frequency_hz(frame_s)  # passed explicitly, so every spec says its range
     if name == "mlp":
         return Parameterisation("mlp", mlp_size(hidden, OBS_DIM + int(parity)),
-                                lambda th, **kw: MLPPolicy(th, hidden=hidden, parity=parity, **kw), 0.3, hidden=hidden)
+                                lambda th, **kw: MLPPolicy(th, hidden=hidden, parity=parity, **kw), 0.3, hidden=hidden,
+                                parity=parity)
     if name == "gaussian_mlp":
         return Parameterisation("gaussian_mlp", gaussian_mlp_size(hidden),
                                 lambda th, **kw: _gaussian_or_given(th, hidden, **kw), 0.1, hidden=hidden)
     if name == "linear":
         return Parameterisation("linear", ACTION_DIM * (OBS_DIM + int(parity) + 1),
-                                lambda th, **kw: LinearPolicy(th, parity=parity, **kw), 0.3)
+                                lambda th, **kw: LinearPolicy(th, parity=parity, **kw), 0.3, parity=parity)
     if name == "fourier":
         return Parameterisation(
             "fourier", 2 * (1 + 2 * harmonics), lambda th, **kw: FourierPolicy(th, harmonics=harmonics, f_max_hz=f_top,
