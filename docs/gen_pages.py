@@ -6,8 +6,8 @@
   registry (what ``ast-toolkit agents`` prints), each attacker linked to its API page.
 - ``scenario-keys.md``: the marker ``<!-- generated: default-scenario -->`` becomes the documented
   default scenario, written from the scenario models (what ``ast-toolkit scenario init`` writes).
-- ``reference-data/``: the measurements of ``reports/benchmarks/`` and ``reference-report/``: the
-  reference report, copied so that the pages can link to them.
+- ``reference-data/``: the measurements of ``reports/benchmarks/``, and ``reference-report/`` and
+  ``reference-report-curiosity_es/``: the reference reports, copied so that the pages can link to them.
 """
 
 from __future__ import annotations
@@ -92,3 +92,4 @@ fill("attackers.md", "attackers", attackers_table())
 fill("scenario-keys.md", "default-scenario", default_scenario())
 copy_tree(ROOT / "reports" / "benchmarks", "reference-data")
 copy_tree(ROOT / "reports" / "a320_landing-portfolio", "reference-report")
+copy_tree(ROOT / "reports" / "a320_landing-curiosity_es", "reference-report-curiosity_es")
