@@ -122,8 +122,9 @@ def attacker_pca(attacker: str, run_dirs: Sequence[Path]) -> AttackerPca:
 
 
 def campaign_label(run_dir: Path) -> str:
-    """What flew a campaign: its attacker, the parameterisation and the parity input when set
-    (``curiosity_es on mlp + parity``)."""
+    """What flew a campaign: its attacker, the parameterisation and the parity input when set, and
+    the hyper-parameters its scenario sets to a number, a string or a truth value
+    (``ramp_kl (max_updates_per_generation=100)``, ``curiosity_es on mlp + parity``)."""
     run = load_run(run_dir)
     c = run.scenario.campaign
     label = str(run.info.get("agent", c.agent))
@@ -131,7 +132,9 @@ def campaign_label(run_dir: Path) -> str:
         label += f" on {c.policy}"
     if c.parity_input:
         label += " + parity"
-    return label
+    params = [f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in sorted(c.params.items())
+              if isinstance(v, (bool, int, float, str))]
+    return label + (f" ({', '.join(params)})" if params else "")
 
 
 def grouped_campaigns(runs: Sequence[Path]) -> dict[str, list[Path]]:
