@@ -402,8 +402,8 @@ class SACAgentConfig(SACConfig, _Generations):
     trip's last frame bootstraps from its own state (done = 0, s' = s), as if the episode flew on
     in the state that tripped. With the per-frame reward d and the episode ending at the trip, a
     terminal trip is worth a few frames of d while not tripping is worth d over the whole approach,
-    so the learner is taught to stay just below the threshold; bootstrapped, the trip is worth
-    d / (1 - gamma), the most a state can give"""
+    so the learner is taught to stay just below the threshold; bootstrapped, the trip is worth about
+    d / (1 - gamma), as if its d went on"""
 
 
 def episode_transitions(result: Result, stride: int, trip_terminal: bool = True) -> tuple[np.ndarray, ...] | None:
