@@ -29,7 +29,8 @@ LEADS                     ``SeedSequence([attacker seed, LEADS])``         3 sta
 Curiosity-ES (torch)      ``SeedSequence([generator state, inc,             the curiosity model's torch generator,
                           CURIOSITY_TORCH])``                              without drawing from the ES's
 portfolio arm i's         ``SeedSequence([arm i's seed, i, COVERAGE])``    the scrambling of the arm's Sobol' or
-coverage                                                                   Halton sequence (its flat-fitness cover)
+coverage                                                                   Halton sequence (its flat-fitness cover),
+                                                                           or its novelty search's draws
 ========================  ===============================================  ==========================================
 
 The attacker seed of SAC, RAMP and LEADS is the first draw of the attacker's generator

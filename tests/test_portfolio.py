@@ -350,3 +350,79 @@ def test_corners_of_a_large_or_unbounded_box_are_refused_naming_the_key():
         with pytest.raises(AgentError, match=rf"campaign\.params\.arms\[0\]\.corners = true: the corners of "
                                              rf"'{policy}' \({why}\)"):
             make_agent("portfolio", {"arms": [{"agent": "cmaes", "policy": policy, "corners": True}]}, SPACE, 0)
+
+
+NOVELTY_ARMS = [{**COVER_ARMS[0], "flat": "novelty"}, COVER_ARMS[1]]
+
+
+def _desc_of(theta):
+    """A stand-in for the input descriptors: the tone's amplitude and frequency coordinates, in [0, 1]."""
+    return np.r_[(np.asarray(theta[:2]) + 1.0) / 2.0, 0.0, 0.0, 0.5]
+
+
+def _flat_novelty(agent, generations):
+    asked = []
+    for _ in range(generations):
+        cands = agent.ask()
+        asked.append((agent.current, agent.covering, cands))
+        agent.tell([Result(0.0, input_descriptor=_desc_of(c.theta)) for c in cands])
+    return asked
+
+
+def test_a_novelty_cover_mutates_the_most_novel_inputs_flown_and_draws_a_quarter_fresh():
+    from ast_toolkit.agents.coverage import NoveltyCover
+
+    cover = NoveltyCover(2, np.random.SeedSequence(0), k=1)
+    assert cover.draw(4).shape == (4, 2)  # an empty archive: all uniform
+    for theta in ([0.0, 0.0], [0.05, 0.0], [0.0, 0.05], [0.9, -0.9]):
+        cover.add(np.array(theta), np.r_[theta, 0.0])  # descriptors = theta
+    nov = cover.novelty()
+    assert int(np.argmax(nov)) == 3 and nov[0] == pytest.approx(0.05)  # the lone point is the most novel
+    drawn = cover.draw(8)
+    assert drawn.shape == (8, 2) and np.all(np.abs(drawn) <= 1.0)
+    # 6 mutants of the archive, most novel first (the lone point's), then 2 uniform draws
+    assert np.linalg.norm(drawn[0] - [0.9, -0.9]) < 4 * NoveltyCover.SIGMA * np.sqrt(2)
+
+
+def test_a_novelty_arm_archives_every_input_it_flies_and_resumes_exactly():
+    agent = make_agent("portfolio", {"arms": NOVELTY_ARMS}, SPACE, 5)
+    assert agent.append_only == ("arm0.history", "arm0.novelty")
+    asked = _flat_novelty(agent, 6)  # arm 0 flies generations 0, 3, 5
+    arm0 = [(cover, cands) for arm, cover, cands in asked if arm == 0]
+    assert [cover for cover, _ in arm0] == [False, True, True] and agent.arms[0].generation == 1
+    assert len(agent.covers[0].rows) == 12  # its own 4 and two covers of 4, each with its 5 descriptors
+    assert len(agent.covers[0].rows[0]) == 3 + 5
+    state = json.loads(json.dumps(agent.state_dict()))
+    assert state["agent"]["arm_names"] == ["cmaes/tone+novelty", "random/square"]
+    assert len(state["agent"]["arm0.novelty"]) == 12
+    restored = make_agent("portfolio", {"arms": NOVELTY_ARMS}, SPACE, 7)
+    restored.load_state_dict(state)
+    for a, b in zip(_flat_novelty(agent, 4), _flat_novelty(restored, 4), strict=True):
+        assert a[:2] == b[:2] and [c.theta.tolist() for c in a[2]] == [c.theta.tolist() for c in b[2]]
+    sobol = make_agent("portfolio", {"arms": COVER_ARMS}, SPACE, 5)
+    with pytest.raises(AgentError, match=r"cmaes/tone\+novelty"):
+        sobol.load_state_dict(state)
+
+
+def test_input_descriptors_of_real_episodes(scripted, nominal_max_delay):
+    from ast_toolkit.measures.behaviour import INPUT_DESCRIPTORS, input_descriptors
+
+    bang = input_descriptors(scripted("bangbang"))
+    still = input_descriptors(nominal_max_delay)
+    assert len(INPUT_DESCRIPTORS) == 5 and bang.shape == still.shape == (5,)
+    amp, f_u, at_limit, onset, _ = bang
+    assert amp == pytest.approx(1.0) and f_u > 0.9 and at_limit == pytest.approx(1.0) and onset == pytest.approx(1.0)
+    assert still.tolist() == [0.0, 0.0, 0.0, 0.0, 1.0]  # no input, the largest delay
+
+
+@pytest.mark.slow
+def test_a_resumed_novelty_campaign_flies_what_an_uninterrupted_one_flies(resumed_flies_the_whole):
+    def short(episodes):
+        data = {**SHORT.to_dict(), "campaign": {
+            "agent": "portfolio", "episodes": episodes, "seed": 3, "backend": "serial",
+            "params": {"arms": [{"agent": "cmaes", "policy": "tone", "flat": "novelty", "flat_tol": 1000.0,
+                                 "params": {"population": 2}}]}}}
+        return scenario_from_dict(data)
+
+    lines = resumed_flies_the_whole(short, 8, 4, files=("history.jsonl", "episodes.csv"))
+    assert len(lines) == 8

@@ -71,6 +71,7 @@ class Result:
         failed: True when any oracle fired (a finding).
         obs_sum, obs_sq_sum, obs_count: sums of the observations seen, for state normalisation.
         descriptor: the episode's behaviour descriptors, (4,) in [0, 1] (:mod:`ast_toolkit.measures.behaviour`).
+        input_descriptor: the descriptors of its input, (5,) in [0, 1] (``INPUT_DESCRIPTORS``, the same module).
         observations: (T, 17) scaled observations the policy saw, when the attacker wants transitions.
         actions: (T, 2) the actions it took, frame by frame.
         rewards: (T,) the extrinsic reward of each frame (d, deg), with transitions.
@@ -87,6 +88,7 @@ class Result:
     obs_sq_sum: np.ndarray | None = None
     obs_count: int = 0
     descriptor: np.ndarray | None = None
+    input_descriptor: np.ndarray | None = None
     observations: np.ndarray | None = None
     actions: np.ndarray | None = None
     rewards: np.ndarray | None = None

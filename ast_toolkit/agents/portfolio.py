@@ -63,7 +63,7 @@ from ast_toolkit.agents.base import (
     Result,
     register,
 )
-from ast_toolkit.agents.coverage import MAX_CORNER_DIM, Cover, corners, is_flat
+from ast_toolkit.agents.coverage import MAX_CORNER_DIM, Cover, NoveltyCover, corners, is_flat
 from ast_toolkit.agents.torch_codec import OlderCheckpointError
 
 
@@ -79,10 +79,11 @@ class ArmConfig(BaseModel):
     """its hyper-parameters"""
     share: float = Field(1.0, gt=0.0, le=1000.0)
     """its share of the episodes, relative to the other arms'"""
-    flat: Literal["climb", "sobol", "halton"] = "climb"
+    flat: Literal["climb", "sobol", "halton", "novelty"] = "climb"
     """after a generation whose every valid fitness is within flat_tol of zero: climb on (its
     attacker's own next generation), or cover its box [-1, 1]^dim with the next points of a
-    scrambled Sobol' or Halton sequence, as many as that generation held, until one shows a spread"""
+    scrambled Sobol' or Halton sequence, or with novelty search over the inputs' own descriptors
+    (:mod:`ast_toolkit.agents.coverage`), as many as that generation held, until one shows a spread"""
     flat_tol: float = Field(0.1, ge=0.0, le=1000.0)
     """the tolerance of a flat generation, in fitness units (deg of d for the default objective)"""
     corners: bool = False
@@ -155,12 +156,14 @@ class Portfolio(Agent):
         # per arm: its corners are still to fly (None: it flies none)
         self.corners_next: list[bool | None] = [True if a.corners else None for a in self.config.arms]
         self.cornering = False  # the generation asked is the arm's corners
-        self.append_only = tuple(f"arm{i}.{k}" for i, a in enumerate(self.arms) for k in a.append_only)
+        self.append_only = tuple(f"arm{i}.{k}" for i, a in enumerate(self.arms) for k in a.append_only) + tuple(
+            f"arm{i}.novelty" for i, c in enumerate(self.covers) if isinstance(c, NoveltyCover))
 
     @staticmethod
-    def _cover(i: int, method: str, dim: int, arm_seed: int, drawn: int = 0) -> Cover:
+    def _cover(i: int, method: str, dim: int, arm_seed: int, drawn: int = 0) -> Cover | NoveltyCover:
         """Arm ``i``'s coverage, seeded from its own seed (the seed-streams table: COVERAGE)."""
-        return Cover(method, dim, np.random.SeedSequence([arm_seed, i, seeds.COVERAGE]), drawn=drawn)
+        seed = np.random.SeedSequence([arm_seed, i, seeds.COVERAGE])
+        return NoveltyCover(dim, seed) if method == "novelty" else Cover(method, dim, seed, drawn=drawn)
 
     def _next_arm(self) -> int:
         """The arm that has used the least of its share (ties: the first), among those not done."""
@@ -207,6 +210,11 @@ class Portfolio(Agent):
     def _tell(self, asked: list[Candidate], results: list[Result], fitness: np.ndarray) -> dict[str, float]:
         i = self.current
         self.episodes[i] += len(results)
+        cover = self.covers[i]
+        if isinstance(cover, NoveltyCover):  # every candidate the arm flies, whoever chose it
+            for c, r in zip(asked, results, strict=True):
+                if r.valid and r.input_descriptor is not None:
+                    cover.add(c.theta, r.input_descriptor)
         flat = is_flat(fitness, np.array([r.valid for r in results]), self.config.arms[i].flat_tol)
         if self.cornering:  # the boundary values: the arm's own climb has not begun
             self.corners_next[i] = False
@@ -231,8 +239,12 @@ class Portfolio(Agent):
             state["arms"].append({**s, "agent": inner})
         if any(c is not None for c in self.covers):
             state["cover"] = {"flat_next": list(self.flat_next), "last_size": list(self.last_size),
-                              "drawn": [0 if c is None else c.drawn for c in self.covers],
+                              "drawn": [c.drawn if isinstance(c, Cover) else 0 for c in self.covers],
                               "seeds": [None if c is None else c[2] for c in self._cover_args]}
+            for i, c in enumerate(self.covers):
+                if isinstance(c, NoveltyCover):
+                    state["cover"].setdefault("rng", {})[str(i)] = c.rng.bit_generator.state
+                    state[f"arm{i}.novelty"] = [list(row) for row in c.rows]
         if any(c is not None for c in self.corners_next):
             state["corners_next"] = list(self.corners_next)
         return state
@@ -276,3 +288,7 @@ class Portfolio(Agent):
                                 for c, seed in zip(self._cover_args, cover["seeds"], strict=True)]
             self.covers = [None if c is None else self._cover(i, *c, drawn=int(n))
                            for i, (c, n) in enumerate(zip(self._cover_args, cover["drawn"], strict=True))]
+            for i, c in enumerate(self.covers):
+                if isinstance(c, NoveltyCover):
+                    c.rng.bit_generator.state = cover["rng"][str(i)]
+                    c.rows = [[float(x) for x in row] for row in state[f"arm{i}.novelty"]]

@@ -50,7 +50,7 @@ from ast_toolkit.campaign.trace_choice import TraceChoice
 from ast_toolkit.evaluation.base import Evaluator, Outcome, Task
 from ast_toolkit.evaluation.local import make_evaluator
 from ast_toolkit.lanes import lane_laws
-from ast_toolkit.measures.behaviour import descriptors
+from ast_toolkit.measures.behaviour import descriptors, input_descriptors
 from ast_toolkit.measures.objectives import OBJECTIVES
 from ast_toolkit.policies.params import Parameterisation, parameterisation
 from ast_toolkit.requirements import (
@@ -401,6 +401,7 @@ class Campaign:
                 obs_sum=None if f is None else o.obs_sum, obs_sq_sum=None if f is None else o.obs_sq_sum,
                 obs_count=0 if f is None else o.obs_count,
                 descriptor=None if f is None else desc,
+                input_descriptor=None if f is None else input_descriptors(o.episode),
                 observations=None if f is None else o.observations,
                 actions=None if f is None or o.observations is None else np.stack(
                     [o.episode["action_u"], o.episode["action_delay"]], axis=1),

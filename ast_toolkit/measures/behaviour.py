@@ -11,6 +11,18 @@ Defined once, here, and used by the episodes table, the behaviour-space coverage
 * ``gap``: the lanes' integrator gap |I_COM - I_MON| at the frame of the largest d, over the
   monitor threshold (clipped at 1): high = the discrepancy lives in the integrators (drift).
 
+The *input* descriptors (:func:`input_descriptors`) say what the adversary's input was, whatever
+it did to the aircraft, for a search that must cover the inputs when the fitness is flat
+(:mod:`ast_toolkit.agents.coverage`), each in [0, 1]:
+
+* ``amp_u``: the RMS of the u action (full authority held throughout = 1).
+* ``f_u``: its dominant frequency, as above.
+* ``at_limit``: the fraction of frames at full authority (|u| >= 0.95).
+* ``onset``: the height of the first frame at half authority or more (|u| >= 0.5), over the
+  episode's first height (1: from the start; 0: never, or only on the ground), so the input's
+  timing against the approach's events (the flare at 50 ft, the touchdown).
+* ``delay``: the mean MON sampling delay, over its range.
+
 The coverage grid splits each descriptor into ``COVERAGE_BINS`` equal bins (5^4 = 625 cells); a
 campaign's coverage is the number of cells its valid episodes visited.
 """
@@ -24,8 +36,18 @@ from ast_toolkit.runfolder import ORACLE_COLUMNS
 from ast_toolkit.scenario import Scenario
 
 DESCRIPTORS = ("t_max_d", "f_u", "sink", "gap")
+INPUT_DESCRIPTORS = ("amp_u", "f_u", "at_limit", "onset", "delay")
 COVERAGE_BINS = 5
 SINK_SCALE_FPS = 20.0
+
+
+def _dominant_frequency(u: np.ndarray) -> float:
+    """The largest FFT magnitude's frequency of ``u`` (DC left out) over the Nyquist frequency, in [0, 1]."""
+    if u.size <= 2:
+        return 0.0
+    spectrum = np.abs(np.fft.rfft(u - u.mean()))
+    spectrum[0] = 0.0
+    return min(2.0 * float(np.argmax(spectrum)) / u.size, 1.0) if spectrum.max() > 0.0 else 0.0
 
 
 def descriptors(episode: Episode, scenario: Scenario) -> np.ndarray:
@@ -35,18 +57,26 @@ def descriptors(episode: Episode, scenario: Scenario) -> np.ndarray:
         return np.zeros(len(DESCRIPTORS))
     k = int(np.argmax(d))
     t_max_d = episode["t_s"][k] / scenario.episode.max_time_s
-    u = episode["action_u"]
-    if u.size > 2:
-        spectrum = np.abs(np.fft.rfft(u - u.mean()))
-        spectrum[0] = 0.0
-        f_u = 2.0 * float(np.argmax(spectrum)) / u.size if spectrum.max() > 0.0 else 0.0
-        f_u = min(f_u, 1.0)
-    else:
-        f_u = 0.0
+    f_u = _dominant_frequency(episode["action_u"])
     td = episode.touchdown
     sink = 0.0 if td is None else td["sink_fps"] / SINK_SCALE_FPS
     gap = abs(episode["com_integrator_deg"][k] - episode["mon_integrator_deg"][k]) / scenario.monitor.threshold_deg
     return np.clip(np.array([t_max_d, f_u, sink, gap], dtype=np.float64), 0.0, 1.0)
+
+
+def input_descriptors(episode: Episode) -> np.ndarray:
+    """The (5,) input descriptors of ``episode`` (see the module docstring), each in [0, 1]."""
+    u = episode["action_u"]
+    if u.size == 0:
+        return np.zeros(len(INPUT_DESCRIPTORS))
+    mag = np.abs(u)
+    amp = float(np.sqrt(np.mean(u * u)))
+    at_limit = float(np.mean(mag >= 0.95))
+    h = episode["h_agl_ft"]
+    first = np.flatnonzero(mag >= 0.5)
+    onset = 0.0 if first.size == 0 or h[0] <= 0.0 else float(h[first[0]]) / float(h[0])
+    delay = (float(np.mean(episode["action_delay"])) + 1.0) / 2.0
+    return np.clip(np.array([amp, _dominant_frequency(u), at_limit, onset, delay], dtype=np.float64), 0.0, 1.0)
 
 
 def coverage_cell(desc: np.ndarray) -> tuple[int, ...]:
