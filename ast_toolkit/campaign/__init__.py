@@ -1,8 +1,9 @@
 """Campaigns: an attacker, an evaluator and a run folder, generation after generation.
 
 :mod:`~ast_toolkit.campaign.loop` is the loop (:class:`Campaign`), around its counters
-(:mod:`~ast_toolkit.campaign.state`, which make its checkpoint); :mod:`~ast_toolkit.campaign.rows`
-is what the row of each episode holds, :mod:`~ast_toolkit.campaign.resume` what ``--resume`` may
+(:mod:`~ast_toolkit.campaign.state`, which make its checkpoint); :mod:`~ast_toolkit.campaign.judge`
+what a generation's episodes are worth (fitness, verdicts, what the attacker is told),
+:mod:`~ast_toolkit.campaign.rows` what the row of each episode holds, :mod:`~ast_toolkit.campaign.resume` what ``--resume`` may
 change and :mod:`~ast_toolkit.campaign.trace_choice` which episodes are saved as traces. The run folder's format is :mod:`ast_toolkit.runfolder`'s.
 """
 

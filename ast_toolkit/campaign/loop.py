@@ -13,8 +13,8 @@ written atomically, so an interruption at any moment leaves it consistent, and `
 files as an uninterrupted run. Traces are saved of failures and of each generation's best (and of
 each candidate group's best, the group in the trace's metadata), chosen by
 :mod:`ast_toolkit.campaign.trace_choice`; the fitness is one of :mod:`ast_toolkit.measures.objectives`. The scenario's
-``[[requirements]]`` (:mod:`ast_toolkit.requirements`) are evaluated here, in the campaign's process,
-on every valid episode: their robustness, time and deciding sub-formula are columns of the row, a
+``[[requirements]]`` (:mod:`ast_toolkit.requirements`) are evaluated in the campaign's process
+(:mod:`ast_toolkit.campaign.judge`), on every valid episode: their robustness, time and deciding sub-formula are columns of the row, a
 falsified one is an event of the episode (so a failure for the counters, the trace choice and the
 trace), and with ``campaign.objective = "robustness"`` the same verdicts give the fitness.
 
@@ -41,8 +41,9 @@ import numpy as np
 
 import ast_toolkit
 from ast_toolkit import runfolder as rf
-from ast_toolkit.agents.base import Agent, Result, make_agent
+from ast_toolkit.agents.base import Agent, make_agent
 from ast_toolkit.agents.torch_codec import OlderCheckpointError
+from ast_toolkit.campaign.judge import judge
 from ast_toolkit.campaign.resume import campaign_settings, resumed_scenario
 from ast_toolkit.campaign.rows import episode_row, invalid_reason
 from ast_toolkit.campaign.state import CampaignState
@@ -50,16 +51,9 @@ from ast_toolkit.campaign.trace_choice import TraceChoice
 from ast_toolkit.evaluation.base import Evaluator, Outcome, Task
 from ast_toolkit.evaluation.local import make_evaluator
 from ast_toolkit.lanes import lane_laws
-from ast_toolkit.measures.behaviour import descriptors, input_descriptors
 from ast_toolkit.measures.objectives import OBJECTIVES
 from ast_toolkit.policies.params import Parameterisation, parameterisation
-from ast_toolkit.requirements import (
-    Requirements,
-    Verdict,
-    mark_falsified,
-    requirement_columns,
-    robustness_fitness,
-)
+from ast_toolkit.requirements import Requirements, requirement_columns
 from ast_toolkit.runfolder import EPISODE_COLUMNS, RunFolderError, settings_hash
 from ast_toolkit.scenario import Scenario
 from ast_toolkit.seeds import episode_seed
@@ -371,46 +365,9 @@ class Campaign:
             for j, spec in enumerate(specs)
         ]
         outcomes = evaluator.map(tasks, on_episode) if on_episode is not None else evaluator.map(tasks)
-        fitness = []
-        verdicts: list[list[Verdict] | None] = []
-        reqs = self.requirements
-        for o in outcomes:
-            ok = o.episode is not None and o.episode.valid
-            # The requirements on every valid episode: a falsified one is an event (a failure).
-            v = reqs.evaluate_episode(o.episode) if ok and reqs.names else None
-            if v is not None:
-                mark_falsified(o.episode, v, reqs.formulas)
-            verdicts.append(v)
-            if not ok:
-                fitness.append(None)
-            elif c.objective == "robustness":
-                fitness.append(robustness_fitness(v, c.requirement))
-            else:
-                fitness.append(self.objective(o.episode, sc))
+        judged = judge(outcomes, sc, self.requirements, self.objective)
+        fitness, verdicts, descs, results = judged.fitness, judged.verdicts, judged.descriptors, judged.results
         valid_fit = [f for f in fitness if f is not None]
-        worst = min(valid_fit) if valid_fit else 0.0
-        # Once per episode: the attacker, the episodes table and the trace choice all use them.
-        descs = [None if f is None else descriptors(o.episode, sc) for o, f in zip(outcomes, fitness, strict=True)]
-        # An invalid episode tells the attacker only that it is invalid, with the generation's worst
-        # valid fitness as its penalty: no descriptor, no observations, no transitions.
-        results = [
-            Result(
-                fitness=worst if f is None else f,
-                valid=f is not None,
-                failed=bool(f is not None and o.episode.failures),
-                obs_sum=None if f is None else o.obs_sum, obs_sq_sum=None if f is None else o.obs_sq_sum,
-                obs_count=0 if f is None else o.obs_count,
-                descriptor=None if f is None else desc,
-                input_descriptor=None if f is None else input_descriptors(o.episode),
-                observations=None if f is None else o.observations,
-                actions=None if f is None or o.observations is None else np.stack(
-                    [o.episode["action_u"], o.episode["action_delay"]], axis=1),
-                rewards=None if f is None or o.observations is None else o.episode["d_deg"].copy(),
-                terminated=bool(f is not None and o.episode.end_reason != "time_limit"),
-                end_reason="" if f is None else o.episode.end_reason,
-            )
-            for o, f, desc in zip(outcomes, fitness, descs, strict=True)
-        ]
         metrics = agent.tell(results)
         for o in outcomes:
             if o.error is not None and on_warning is not None:

@@ -48,7 +48,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from ast_toolkit.experiments.runner import scenario_differences
 from ast_toolkit.policies.base import Policy, PolicySpecError, policy_from_spec
-from ast_toolkit.scenario import LaneParams, Scenario, ScenarioError, load_scenario
+from ast_toolkit.scenario import LAW_KEYS, LaneParams, Scenario, ScenarioError, load_scenario
 
 #: The benchmark's manifest, installed with the package.
 MANIFEST_PATH = Path(__file__).resolve().parents[1] / "data" / "benchmarks" / "mutants.toml"
@@ -58,8 +58,6 @@ NO_FACTOR = "none"
 #: Factors a lane flying another law can be planted as (the attribution of
 #: :mod:`ast_toolkit.measures.law_attribution` names them).
 LAW_FACTORS = ("modes", "sample:u", "sample:q", "sample:wow", "state:lane")
-#: The scenario keys of a lane that name its law.
-LAW_KEYS = ("law", "params", "fmu", "fmu_sha256", "variables", "start")
 
 _NAME = r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}$"
 

@@ -19,7 +19,11 @@ Its modules, each importing only those before it:
   from its declaration, in the words the messages and the documented file share;
 * :mod:`~ast_toolkit.scenario.errors`: :class:`ScenarioError` and :class:`Problem`, the error types
   the models' rules raise, and the turning of pydantic's errors into one-line messages;
-* :mod:`~ast_toolkit.scenario.models`: the models, :class:`Scenario` and its sections;
+* :mod:`~ast_toolkit.scenario.section`: the base of every section (strict, frozen, finite) and
+  the checks of free-form parameter tables;
+* :mod:`~ast_toolkit.scenario.fcc`: the flight-control computer's section, the lanes' law, its
+  per-lane overrides and the keys of a lane's own law (plug-in or FMU);
+* :mod:`~ast_toolkit.scenario.models`: the other sections and :class:`Scenario`;
 * :mod:`~ast_toolkit.scenario.load`: a file, its bytes or a mapping to a :class:`Scenario`;
 * :mod:`~ast_toolkit.scenario.template`: the documented default scenario file.
 
@@ -27,6 +31,7 @@ Everything public is here too.
 """
 
 from ast_toolkit.scenario.errors import Problem, ScenarioError  # noqa: F401
+from ast_toolkit.scenario.fcc import LAW_KEYS, FccConfig, LaneOverride, LaneParams  # noqa: F401
 from ast_toolkit.scenario.fields import SLUG_PATTERN, SLUG_TEXT  # noqa: F401
 from ast_toolkit.scenario.load import (  # noqa: F401
     load_scenario,
@@ -36,21 +41,18 @@ from ast_toolkit.scenario.load import (  # noqa: F401
 )
 from ast_toolkit.scenario.models import (  # noqa: F401
     KNOWN_AIRCRAFT,
-    MAX_PARAMS_DEPTH,
     AdversaryConfig,
     AircraftConfig,
     CampaignConfig,
     DispersionConfig,
     EpisodeConfig,
-    FccConfig,
-    LaneOverride,
-    LaneParams,
     MonitorConfig,
     OperatorConfig,
     OraclesConfig,
     Requirement,
     Scenario,
 )
+from ast_toolkit.scenario.section import MAX_PARAMS_DEPTH  # noqa: F401
 from ast_toolkit.scenario.template import (  # noqa: F401
     DEFAULT_DESCRIPTION,
     DEFAULT_NAME,

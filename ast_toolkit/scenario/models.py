@@ -13,84 +13,30 @@ that name both keys. A :class:`Scenario` is frozen.
 
 from __future__ import annotations
 
-import copy
 import json
-import math
 from typing import Any, Literal
 
 import tomli_w
 from pydantic import (
-    BaseModel,
-    ConfigDict,
-    ValidationError,
-    ValidationInfo,
-    create_model,
     field_validator,
     model_validator,
 )
-from pydantic.fields import FieldInfo
 from pydantic_core import PydanticCustomError
 
 from ast_toolkit.requirements import NAME_PATTERN, RequirementError
 from ast_toolkit.requirements import parse as parse_formula
 from ast_toolkit.scenario.errors import cross_key, requirement_error, validate
+from ast_toolkit.scenario.fcc import FccConfig
 from ast_toolkit.scenario.fields import SLUG_PATTERN
 from ast_toolkit.scenario.fields import declared as _field
+from ast_toolkit.scenario.section import Section, check_params
 
 #: Aircraft whose approach configuration, trim and calibration this toolkit knows.
 KNOWN_AIRCRAFT = ("A320",)
 
-#: How deep ``[campaign.params]`` values may nest (tables in arrays in tables ...).
-MAX_PARAMS_DEPTH = 16
 
 
-def _control_free(text: str, allowed: str = "") -> None:
-    for ch in text:
-        if (ord(ch) < 0x20 or ord(ch) == 0x7F) and ch not in allowed:
-            raise PydanticCustomError(
-                "control_character", f"must not hold control characters (found U+{ord(ch):04X})"
-            )
-
-
-def _check_params(value: Any, path: tuple[str, ...] = ()) -> None:
-    """Finite numbers, strings without control characters, at most MAX_PARAMS_DEPTH levels (iterative)."""
-    stack: list[tuple[Any, tuple[str, ...]]] = [(value, path)]
-    while stack:
-        node, where = stack.pop()
-        if len(where) > MAX_PARAMS_DEPTH:
-            raise PydanticCustomError("params_value", "nested more than {depth} levels deep",
-                                      {"depth": MAX_PARAMS_DEPTH, "path": where[:MAX_PARAMS_DEPTH]})
-        if isinstance(node, dict):
-            for k in node:  # keys are strings too: they reach messages, run.json and the console
-                try:
-                    _control_free(str(k))
-                except PydanticCustomError as err:
-                    raise PydanticCustomError("params_value", "a key " + err.message(),
-                                              {"path": (*where, str(k))}) from None
-            stack.extend((v, (*where, str(k))) for k, v in node.items())
-        elif isinstance(node, list):
-            stack.extend((v, (*where, str(i))) for i, v in enumerate(node))
-        elif isinstance(node, float) and not math.isfinite(node):
-            raise PydanticCustomError("params_value", "must be a finite number", {"path": where, "value": node})
-        elif isinstance(node, str):
-            try:
-                _control_free(node)
-            except PydanticCustomError as err:
-                raise PydanticCustomError("params_value", err.message(), {"path": where, "value": node}) from None
-
-
-class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
-
-    @field_validator("*", mode="after")
-    @classmethod
-    def _clean_strings(cls, value: Any, info: ValidationInfo) -> Any:
-        if isinstance(value, str):
-            _control_free(value, allowed="\t\n" if info.field_name == "description" else "")
-        return value
-
-
-class AircraftConfig(_Section):
+class AircraftConfig(Section):
     """The aircraft, its configuration and the approach it starts on."""
 
     model: Literal["A320"] = _field(
@@ -112,7 +58,7 @@ class AircraftConfig(_Section):
         "(partial lift dump), before the delay above confirms the touchdown.", ge=0.0, le=1.0)
 
 
-class DispersionConfig(_Section):
+class DispersionConfig(Section):
     """Per-episode random perturbation of the initial approach state, drawn from the episode seed
     (normal distributions; 0 = no dispersion)."""
 
@@ -120,7 +66,7 @@ class DispersionConfig(_Section):
     vc_sd_kts: float = _field(0.0, "Standard deviation of the start airspeed, kt.", ge=0.0, le=5.0)
 
 
-class OperatorConfig(_Section):
+class OperatorConfig(Section):
     """The nominal pilot / autopilot and autothrust: glide path, flare, touchdown, derotation."""
 
     glide_gain_fps_per_ft: float = _field(0.1, "Glide-path height error to vertical-speed target, (ft/s)/ft.", ge=0.0, le=1.0)
@@ -138,162 +84,7 @@ class OperatorConfig(_Section):
     speed_int_gain: float = _field(0.01, "Autothrust integral gain, 1/(kt s).", ge=0.0, le=1.0)
 
 
-class LaneParams(_Section):
-    """One lane of the pitch-rate law, used by both COM and MON unless overridden below.
-    Elevator orders are in degrees, JSBSim sign (positive = trailing edge down = nose down)."""
-
-    kff: float = _field(0.8, "Feed-forward gain on the pitch-rate set-point, deg/(deg/s).", ge=0.0, le=10.0)
-    kp: float = _field(1.5, "Proportional gain on pitch-rate error, deg/(deg/s).", ge=0.0, le=10.0)
-    ki: float = _field(1.5, "Integral gain on pitch-rate error, deg/deg.", ge=0.0, le=10.0)
-    ki_flare: float = _field(0.4, "Integral gain in FLARE mode, deg/deg.", ge=0.0, le=10.0)
-    integrator_min_deg: float = _field(-25.0, "Integrator lower limit, deg of nose-up order.", ge=-40.0, le=0.0)
-    integrator_max_deg: float = _field(30.0, "Integrator upper limit, deg of nose-up order.", ge=0.0, le=40.0)
-    order_min_deg: float = _field(-25.0, "Elevator order lower limit (nose up), deg.", ge=-30.0, le=0.0)
-    order_max_deg: float = _field(25.0, "Elevator order upper limit (nose down), deg.", ge=0.0, le=35.0)
-    rate_limit_dps: float = _field(2000.0, "Elevator order rate limit, deg/s.", gt=0.0, le=10000.0)
-    flare_ra_ft: float = _field(50.0, "FLIGHT to FLARE below this radio altitude, ft.", ge=0.0, le=200.0)
-    flare_exit_ra_ft: float = _field(100.0, "FLARE back to FLIGHT above this radio altitude, ft.", ge=0.0, le=400.0,
-                                     note="And >= flare_ra_ft.")
-    flare_bias_deg: float = _field(2.0, "Nose-down order added progressively in FLARE, deg.", ge=0.0, le=10.0)
-    flare_bias_ramp_s: float = _field(8.0, "Time to reach the full flare bias, s.", gt=0.0, le=30.0)
-    wow_compression_ft: float = _field(0.01, "Main-strut compression read as weight on wheels, ft.", ge=0.0, le=1.0)
-    ground_debounce_frames: int = _field(
-        50, "Frames of weight on wheels to enter GROUND.", ge=1, le=500,
-        note="A ground contact about this long (a bounce) can be counted to the end by one lane and not by the other.")
-    air_debounce_frames: int = _field(10, "Frames without weight on wheels to leave GROUND.", ge=1, le=500)
-    ground_washout_s: float = _field(
-        0.2, "Time constant of the integrator and bias washout in GROUND (the ground law is close to a "
-        "direct law), s.", gt=0.0, le=30.0)
-
-    @model_validator(mode="after")
-    def _ordered(self) -> LaneParams:
-        if self.flare_exit_ra_ft < self.flare_ra_ft:
-            raise cross_key("{1} must be >= {0}", ("flare_ra_ft", self.flare_ra_ft),
-                            ("flare_exit_ra_ft", self.flare_exit_ra_ft))
-        return self
-
-
-def _optional_copy(field: FieldInfo) -> tuple[Any, FieldInfo]:
-    optional = copy.copy(field)
-    optional.default = None
-    optional.default_factory = None
-    return (field.annotation | None, optional)
-
-
-#: A lane-law parameter or FMU start value: a number, a boolean or a string.
-LawValue = bool | int | float | str
-
-#: The keys of ``[fcc.com]`` and ``[fcc.mon]`` that choose the lane's law, besides the built-in law's.
-LAW_KEYS = ("law", "params", "fmu", "fmu_sha256", "variables", "start")
-
-
-class _LawChoice(_Section):
-    """The keys that choose a lane's law (the rest of the table are the built-in law's overrides)."""
-
-    law: str | None = _field(
-        None, "The lane's law: the name of a lane law registered in the entry-point group "
-        "ast_toolkit.lane_laws (the built-in law is \"pitch\"). Left out: the built-in law, or the FMU below.",
-        example="mylaw", max_length=100, pattern=SLUG_PATTERN)
-    params: dict[str, LawValue] | None = _field(
-        None, "The registered law's own parameter table, validated by the law (not for the built-in law, "
-        "whose parameters are the keys of [fcc.lane] and this table's overrides).", example={"gain": 1.2})
-    fmu: str | None = _field(
-        None, "An FMU (FMI 2.0 or 3.0 co-simulation) running the lane's law: its path, relative to the "
-        "scenario file.", example="laws/mon.fmu", min_length=1, max_length=4096)
-    fmu_sha256: str | None = _field(
-        None, "The FMU file's SHA-256 (64 hex digits). Left out: taken from the file when the scenario is "
-        "loaded; given: the file must have it.", pattern=r"^[0-9a-f]{64}$", shape="64 lower-case hex digits")
-    variables: dict[str, str] | None = _field(
-        None, "The FMU's variable for each of the toolkit's signals (u_dps, q_dps, ra_ft, strut_ft, order_deg, "
-        "trim_order_deg, mode, integrator_deg, force_mode); left out: the FMU uses the toolkit's names.",
-        example={"q_dps": "pitch_rate"})
-    start: dict[str, LawValue] | None = _field(
-        None, "Start values of the FMU's parameters, by the FMU's names.", example={"kp": 1.5})
-
-    @model_validator(mode="after")
-    def _one_law(self) -> _LawChoice:
-        if self.law is not None and self.fmu is not None:
-            raise cross_key("{0} and {1}: a lane runs one law, name either", ("law", self.law), ("fmu", self.fmu))
-        if self.params is not None and (self.law is None or self.law == "pitch"):
-            raise cross_key("{0} is the parameter table of a registered law other than the built-in one: "
-                            "set {1} (the built-in law's parameters are the keys of [fcc.lane])",
-                            ("params", self.params), ("law", self.law))
-        for key in ("fmu_sha256", "variables", "start"):
-            if getattr(self, key) is not None and self.fmu is None:
-                raise cross_key("{0} needs {1}", (key, getattr(self, key)), ("fmu", self.fmu))
-        for key in ("params", "variables", "start"):
-            for name in getattr(self, key) or {}:
-                _control_free(name)
-        return self
-
-    @property
-    def builtin(self) -> bool:
-        """Whether the lane runs the built-in law."""
-        return self.fmu is None and self.law in (None, "pitch")
-
-
-#: Per-lane overrides: any key of ``[fcc.lane]``, for one lane only (dissimilar lanes), and the keys
-#: that choose another law for the lane. It is built from :class:`LaneParams` so the two can never
-#: disagree on keys, units or ranges.
-LaneOverride = create_model(
-    "LaneOverride",
-    __base__=_LawChoice,
-    **{k: _optional_copy(f) for k, f in LaneParams.model_fields.items()},
-)
-
-
-class FccConfig(_Section):
-    """The flight-control computer: lane frame, COM/MON skew, and the lanes' pitch-rate law."""
-
-    frame_s: float = _field(0.01, "Lane frame period, s.", ge=0.005, le=0.05,
-                            note="And aircraft.integration_hz * frame_s must be a whole number.")
-    max_delay_s: float = _field(
-        0.005, "Largest MON sampling delay after COM, s (delay action -1 maps to 0, +1 to this value).",
-        ge=0.0, le=0.05, note="And at most frame_s.")
-    lane: LaneParams = _field(LaneParams, "")
-    com: LaneOverride = _field(  # type: ignore[valid-type]
-        LaneOverride,
-        "Per-lane overrides, for dissimilar lanes: any key of [fcc.lane], with the same unit and range, "
-        "applied to that lane only on top of [fcc.lane]. Empty by default: both lanes run the same law. "
-        "The merged lane is validated as a whole (e.g. flare_exit_ra_ft >= flare_ra_ft). Or the lane "
-        "runs a law of your own: law = \"<a registered lane law>\" with its params table, or fmu = "
-        "\"<path>.fmu\" with its variables and start tables (the documentation's Lane laws page).",
-        example={"kp": 1.6})
-    mon: LaneOverride = _field(  # type: ignore[valid-type]
-        LaneOverride, "The MON lane's overrides, as [fcc.com] for COM.",
-        example={"kp": 1.6, "ground_debounce_frames": 12})
-
-    @model_validator(mode="after")
-    def _delay_within_frame(self) -> FccConfig:
-        if self.max_delay_s > self.frame_s + 1e-12:
-            raise cross_key("{0} must be <= {1}", ("max_delay_s", self.max_delay_s), ("frame_s", self.frame_s))
-        for name in ("com", "mon"):
-            table = getattr(self, name)
-            if not table.builtin:
-                overrides = sorted(k for k in LaneParams.model_fields if getattr(table, k) is not None)
-                if overrides:
-                    which = f"law {table.law!r}" if table.law is not None else f"fmu {table.fmu!r}"
-                    raise cross_key("{0} is a key of the built-in law; a lane that runs {1} takes its parameters "
-                                    f"from [fcc.{name}.{'params' if table.law is not None else 'start'}]",
-                                    (f"{name}.{overrides[0]}", getattr(table, overrides[0])),
-                                    (f"{name}.{'law' if table.law is not None else 'fmu'}", which))
-            try:
-                self.lane_params(name)  # validates the merged lane
-            except ValidationError as err:
-                first = err.errors()[0]
-                ctx = first.get("ctx", {})
-                if first["type"] != "cross_key":
-                    raise
-                raise cross_key(ctx["rule"], *((f"{name}.{k}", v) for k, v in ctx["keys"])) from None
-        return self
-
-    def lane_params(self, lane: Literal["com", "mon"]) -> LaneParams:
-        """The resolved parameters of one lane: ``[fcc.lane]`` with that lane's overrides."""
-        override = getattr(self, lane).model_dump(exclude_none=True, exclude=set(LAW_KEYS))
-        return LaneParams.model_validate({**self.lane.model_dump(), **override})
-
-
-class MonitorConfig(_Section):
+class MonitorConfig(Section):
     """The COM/MON comparison monitor on d = |order_COM - order_MON|, the two lanes' elevator orders."""
 
     threshold_deg: float = _field(4.0, "Discrepancy threshold on d, deg.", gt=0.0, le=30.0)
@@ -303,7 +94,7 @@ class MonitorConfig(_Section):
         "stop", 'After a trip: "stop" ends the episode, "continue" flies on with COM alone.')
 
 
-class OraclesConfig(_Section):
+class OraclesConfig(Section):
     """Limits of the failure oracles."""
 
     hard_landing_fps: float = _field(10.0, "Sink rate at main-gear touchdown above which a landing is hard, ft/s.",
@@ -320,7 +111,7 @@ class OraclesConfig(_Section):
         0.05, "Main gears off the ground this long after touchdown count as a bounce, s.", ge=0.0, le=2.0)
 
 
-class AdversaryConfig(_Section):
+class AdversaryConfig(Section):
     """How the adversary's action (u, delay) in [-1, 1]^2 enters the system."""
 
     u_max_dps: float = _field(3.0, "Pitch-rate set-point for action u = 1, deg/s (u = -1 gives minus this).",
@@ -337,7 +128,7 @@ class AdversaryConfig(_Section):
         "trivial high-frequency path, to ask what fails without it.", example=2.0)
 
 
-class EpisodeConfig(_Section):
+class EpisodeConfig(Section):
     """When an episode ends (besides a monitor trip with on_trip = "stop", loss of control or a
     simulation fault)."""
 
@@ -345,7 +136,7 @@ class EpisodeConfig(_Section):
     rollout_s: float = _field(5.0, "Ground roll after main-gear touchdown before the episode ends, s.", ge=0.0, le=60.0)
 
 
-class CampaignConfig(_Section):
+class CampaignConfig(Section):
     """A search campaign (`ast-toolkit run`): the attacker, its candidates and its budget. The command
     line's --agent, --budget, --seed, --workers, --backend and --address override the keys of the
     same meaning."""
@@ -441,7 +232,7 @@ class CampaignConfig(_Section):
     @field_validator("params", mode="after")
     @classmethod
     def _params_finite(cls, value: dict[str, Any]) -> dict[str, Any]:
-        _check_params(value)
+        check_params(value)
         return value
 
     @model_validator(mode="after")
@@ -452,7 +243,7 @@ class CampaignConfig(_Section):
         return self
 
 
-class Requirement(_Section):
+class Requirement(Section):
     """A requirement in Signal Temporal Logic (docs/requirements.md): each [[requirements]] table is one.
     Each is checked on every episode: its robustness is a column of episodes.csv, a negative one is a
     failure."""
@@ -473,7 +264,7 @@ class Requirement(_Section):
         return self
 
 
-class Scenario(_Section):
+class Scenario(Section):
     """A whole scenario file, validated and frozen."""
 
     name: str = _field("scenario", "A short name for reports and run folders.", min_length=1, max_length=100,
