@@ -11,7 +11,7 @@ import pytest
 import tomli_w
 from typer.testing import CliRunner
 
-from ast_toolkit.campaign import Campaign, CampaignStopped
+from ast_toolkit.campaign import Campaign, CampaignError, CampaignStopped
 from ast_toolkit.campaign.resume import campaign_settings
 from ast_toolkit.cli import app
 from ast_toolkit.contract import ORACLES, Event
@@ -424,3 +424,25 @@ def test_a_campaign_that_fails_before_its_first_generation_leaves_a_folder_a_rer
     _one_line_error(runner.invoke(app, ["run", str(short), "--out", str(out)]), "holds a run already")
     assert runner.invoke(app, ["run", "--resume", str(out), "--budget", "12"]).exit_code == 0
     assert json.loads((out / "run.json").read_text())["episodes"] == 12
+
+
+def test_one_campaign_writes_a_run_folder_at_a_time(tmp_path):
+    """A second campaign on a folder being written (start or resume, this process or another) is
+    refused with one line and writes nothing; the lock goes with the campaign's end or its process."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    sc = _short(episodes=6)
+    camp = Campaign.start(sc, tmp_path / "run", SerialEvaluator(sc))
+    before = {p.name: p.read_bytes() for p in (tmp_path / "run").iterdir() if p.is_file()}
+    with pytest.raises(CampaignError, match=r"another campaign is writing this run folder"):
+        Campaign.resume(tmp_path / "run", {"campaign.episodes": 12})
+    other = subprocess.run([str(Path(sys.executable).parent / "ast-toolkit"), "run", "--resume", str(tmp_path / "run")],
+                           capture_output=True, text=True, timeout=120)
+    assert other.returncode == 2 and "another campaign is writing this run folder" in other.stderr
+    assert len(other.stderr.strip().splitlines()) == 1
+    assert {p.name: p.read_bytes() for p in (tmp_path / "run").iterdir() if p.is_file()} == before
+    camp.run()  # released at its end
+    Campaign.resume(tmp_path / "run", {"campaign.episodes": 12}, SerialEvaluator(sc)).run()
+    assert len((tmp_path / "run" / "candidates.jsonl").read_text().splitlines()) == 12

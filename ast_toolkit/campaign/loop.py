@@ -133,6 +133,7 @@ class Campaign:
         self._history_len: dict[str, int] = {}  # entries of each append-only state list written so far
         self.settings = campaign_settings(scenario)
         self.stop_reason: str | None = None
+        self._lock: rf.FolderLock | None = None  # held from start or resume to the end of run()
 
     def _space(self) -> Parameterisation:
         from ast_toolkit.agents import AGENTS
@@ -150,17 +151,22 @@ class Campaign:
         (run.json's status) before its first generation: then its files are deleted first."""
         run_dir = Path(run_dir)
         camp = cls(scenario, run_dir, evaluator)
-        if rf.holds_run(run_dir):
-            if not _failed_unflown(run_dir):
-                raise CampaignError(f"{run_dir}: holds a run already; continue it with --resume {run_dir}, "
-                                    "or choose another --out")
-            rf.remove_run(run_dir)  # it failed before its first generation: nothing in it to keep
+        if rf.holds_run(run_dir) and not _failed_unflown(run_dir):
+            raise CampaignError(f"{run_dir}: holds a run already; continue it with --resume {run_dir}, "
+                                "or choose another --out")
         run_dir.mkdir(parents=True, exist_ok=True)
-        rf.write_scenario(run_dir, scenario.to_toml())
-        rf.write_settings(run_dir, camp.settings)
-        rf.remove_history(run_dir)
-        camp._write_checkpoint()  # from now on a missing checkpoint means a damaged folder
-        camp._write_run_json("running")
+        camp._hold()
+        try:
+            if rf.holds_run(run_dir):  # it failed before its first generation: nothing in it to keep
+                rf.remove_run(run_dir)
+            rf.write_scenario(run_dir, scenario.to_toml())
+            rf.write_settings(run_dir, camp.settings)
+            rf.remove_history(run_dir)
+            camp._write_checkpoint()  # from now on a missing checkpoint means a damaged folder
+            camp._write_run_json("running")
+        except BaseException:
+            camp.release()
+            raise
         return camp
 
     @classmethod
@@ -184,6 +190,30 @@ class Campaign:
     def _resume(cls, run_dir: Path, updates: dict[str, Any] | None, evaluator: Evaluator | None) -> Campaign:
         scenario = resumed_scenario(run_dir, updates)
         camp = cls(scenario, run_dir, evaluator)
+        camp._hold()
+        try:
+            camp._restore(updates)
+        except BaseException:
+            camp.release()
+            raise
+        return camp
+
+    def _hold(self) -> None:
+        try:
+            self._lock = rf.FolderLock(self.run_dir)
+        except RunFolderError as err:
+            raise CampaignError(str(err)) from None
+
+    def release(self) -> None:
+        """Release the run folder's lock (:meth:`run` does at its end; a caller flying generations
+        itself with :meth:`step` does when it stops, or :meth:`finish` does)."""
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+    def _restore(self, updates: dict[str, Any] | None) -> None:
+        """Restore the campaign after its last completed generation, under its lock."""
+        run_dir, scenario = self.run_dir, self.scenario
         rf.remove_leftovers(run_dir)  # half-written files of an interrupted atomic write
         ckpt_path = run_dir / rf.CHECKPOINT_FILE
         ckpt = rf.read_checkpoint(run_dir)
@@ -193,7 +223,7 @@ class Campaign:
                 raise CampaignError(f"{ckpt_path}: the checkpoint is of attacker {agent!r}, the run's scenario.toml "
                                     f"says campaign.agent = {scenario.campaign.agent!r}; the folder is damaged")
             try:
-                camp._load_checkpoint(ckpt)
+                self._load_checkpoint(ckpt)
             except (CampaignError, RunFolderError):
                 raise
             except OlderCheckpointError as err:  # a format this version no longer reads: say so plainly
@@ -208,12 +238,11 @@ class Campaign:
                                     "the folder is damaged and cannot resume (start the run again in another --out)")
             # Stopped before its first checkpoint: nothing to keep, it starts again from the beginning.
             rf.remove_results(run_dir)
-            camp._write_checkpoint()
-        rf.truncate_candidates(run_dir, camp.agent.generation)  # the generations flown again
+            self._write_checkpoint()
+        rf.truncate_candidates(run_dir, self.agent.generation)  # the generations flown again
         if updates:
             rf.write_scenario(run_dir, scenario.to_toml())
-        camp._write_run_json("running")
-        return camp
+        self._write_run_json("running")
 
     def _load_checkpoint(self, ckpt: dict[str, Any]) -> None:
         gen = int(ckpt["generation"])
@@ -281,9 +310,10 @@ class Campaign:
 
         :meth:`run` does this at the budget; a caller flying generations itself with :meth:`step`
         (and stopping early, before the budget) calls it when it stops. A finished campaign can
-        still be resumed with a larger budget.
+        still be resumed with a larger budget. It releases the run folder's lock.
         """
         self._write_run_json("finished")
+        self.release()
 
     # -- the loop -----------------------------------------------------------------------------
 
@@ -322,11 +352,13 @@ class Campaign:
                 if on_generation is not None:
                     on_generation(self.progress())
         except (CampaignStopped, KeyboardInterrupt):
+            self.release()
             raise
         except Exception as err:
             # Our bug or the attacker's: loud, and the folder says so (one failed before its first
             # generation can be taken over by a new run; a later one resumes from its checkpoint).
             rf.mark_failed(self.run_dir, f"{type(err).__name__}: {err}"[:500])
+            self.release()
             raise
         finally:
             if self._evaluator is None:

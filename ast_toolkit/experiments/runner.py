@@ -204,6 +204,7 @@ def fly_or_resume(scenario: Scenario, run_dir: Path, agent: str, seed: int, budg
                 return None
         camp = Campaign.resume(run_dir, keys, evaluator)
         if same_search and not same_campaign(camp.scenario, wanted):
+            camp.release()
             raise CampaignError(f"{run_dir}: holds a campaign of another scenario, attacker or search setting; "
                                 "remove it or choose another --runs")
     else:
@@ -213,8 +214,12 @@ def fly_or_resume(scenario: Scenario, run_dir: Path, agent: str, seed: int, budg
     if stop is None:
         camp.run()
         return camp
-    while camp.budget_left and not stop(camp.rows):
-        camp.step(evaluator)
+    try:
+        while camp.budget_left and not stop(camp.rows):
+            camp.step(evaluator)
+    except BaseException:
+        camp.release()
+        raise
     camp.finish()  # stopped early or at the budget: run.json says it is done
     return camp
 

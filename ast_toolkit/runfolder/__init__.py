@@ -50,6 +50,7 @@ from ast_toolkit.runfolder.files import (  # noqa: F401
     write_timing,
 )
 from ast_toolkit.runfolder.folder import (  # noqa: F401
+    FolderLock,
     check_candidates,
     check_no_links,
     check_traces,

@@ -1,8 +1,10 @@
-"""The run folder as a whole: whether it holds a run, what a restart deletes, and the checks a
-reader or a resumed campaign makes before it trusts the folder."""
+"""The run folder as a whole: whether it holds a run, what a restart deletes, the checks a
+reader or a resumed campaign makes before it trusts the folder, and the lock a campaign holds while
+it writes it."""
 
 from __future__ import annotations
 
+import fcntl
 import os
 from pathlib import Path
 
@@ -21,6 +23,37 @@ from ast_toolkit.runfolder.schema import (
     TRACES_DIR,
     RunFolderError,
 )
+
+
+class FolderLock:
+    """An exclusive lock on a run folder: one campaign writes a folder at a time.
+
+    It is ``flock`` on the folder itself (no file is added to it): held from the campaign's start or
+    resume to its end, released by :meth:`release`, or by the system when the process dies (a killed
+    campaign never leaves a stale lock). Readers (``report``, ``trace``, ``compare``) take none.
+
+    Raises:
+        RunFolderError: another campaign, in this or another process, holds the folder.
+    """
+
+    def __init__(self, run_dir: Path):
+        self.fd: int | None = os.open(run_dir, os.O_RDONLY)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(self.fd)
+            self.fd = None
+            raise RunFolderError(f"{run_dir}: another campaign is writing this run folder (a process is running or "
+                                 "resuming it); wait for it to end, or stop it, then resume") from None
+
+    def release(self) -> None:
+        """Release the lock (again: nothing)."""
+        if self.fd is not None:
+            fd, self.fd = self.fd, None
+            os.close(fd)  # closing the descriptor releases its flock
+
+    def __del__(self) -> None:
+        self.release()
 
 
 def holds_run(run_dir: Path) -> bool:
