@@ -33,6 +33,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.stats import qmc
 
 #: What an arm does with a generation after a flat one: climb on (its attacker's own ask), or cover.
@@ -112,10 +113,9 @@ class NoveltyCover:
         desc = np.asarray(self.rows, dtype=np.float64)[:, self.dim:]
         if len(desc) < 2:
             return np.zeros(len(desc))
-        dist = np.linalg.norm(desc[:, None, :] - desc[None, :, :], axis=2)
-        np.fill_diagonal(dist, np.inf)
         k = min(self.k, len(desc) - 1)
-        return np.sort(dist, axis=1)[:, :k].mean(axis=1)
+        dist, _ = cKDTree(desc).query(desc, k=k + 1)  # each point's own (distance 0) comes first
+        return dist[:, 1:].mean(axis=1)
 
     def draw(self, n: int) -> np.ndarray:
         """The next ``n`` candidates, (n, dim) in [-1, 1]."""
