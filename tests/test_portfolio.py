@@ -374,14 +374,19 @@ def test_a_novelty_cover_mutates_the_most_novel_inputs_flown_and_draws_a_quarter
 
     cover = NoveltyCover(2, np.random.SeedSequence(0), k=1)
     assert cover.draw(4).shape == (4, 2)  # an empty archive: all uniform
-    for theta in ([0.0, 0.0], [0.05, 0.0], [0.0, 0.05], [0.9, -0.9]):
-        cover.add(np.array(theta), np.r_[theta, 0.0])  # descriptors = theta
+    archive = np.array([[0.0, 0.0], [0.05, 0.0], [0.0, 0.05], [0.9, -0.9]])
+    for theta in archive:
+        cover.add(theta, np.r_[theta, 0.0])  # descriptors = theta
     nov = cover.novelty()
-    assert int(np.argmax(nov)) == 3 and nov[0] == pytest.approx(0.05)  # the lone point is the most novel
+    assert int(np.argmax(nov)) == 3 and nov[:3] == pytest.approx([0.05, 0.05, 0.05])  # the lone point is the most novel
     drawn = cover.draw(8)
     assert drawn.shape == (8, 2) and np.all(np.abs(drawn) <= 1.0)
-    # 6 mutants of the archive, most novel first (the lone point's), then 2 uniform draws
-    assert np.linalg.norm(drawn[0] - [0.9, -0.9]) < 4 * NoveltyCover.SIGMA * np.sqrt(2)
+    # Without mutation noise the 6 mutants are their parents: most novel first (the lone point),
+    # then the others in archive order (ties), cycled; the last 2 of 8 are uniform draws.
+    cover.SIGMA = 0.0
+    drawn = cover.draw(8)
+    assert np.array_equal(drawn[:6], archive[[3, 0, 1, 2, 3, 0]])
+    assert not any(np.array_equal(row, a) for row in drawn[6:] for a in archive)
 
 
 def test_a_novelty_arm_archives_every_input_it_flies_and_resumes_exactly():
@@ -404,7 +409,7 @@ def test_a_novelty_arm_archives_every_input_it_flies_and_resumes_exactly():
         sobol.load_state_dict(state)
 
 
-def test_input_descriptors_of_real_episodes(scripted, nominal_max_delay):
+def test_input_descriptors_of_real_episodes(scripted, nominal_max_delay, scenario):
     from ast_toolkit.measures.behaviour import INPUT_DESCRIPTORS, input_descriptors
 
     bang = input_descriptors(scripted("bangbang"))
@@ -413,6 +418,10 @@ def test_input_descriptors_of_real_episodes(scripted, nominal_max_delay):
     amp, f_u, at_limit, onset, _ = bang
     assert amp == pytest.approx(1.0) and f_u > 0.9 and at_limit == pytest.approx(1.0) and onset == pytest.approx(1.0)
     assert still.tolist() == [0.0, 0.0, 0.0, 0.0, 1.0]  # no input, the largest delay
+    from ast_toolkit.measures.behaviour import DESCRIPTORS, descriptors
+
+    given = descriptors(scripted("bangbang"), scenario)[DESCRIPTORS.index("f_u")]
+    assert np.array_equal(input_descriptors(scripted("bangbang"), f_u=float(given)), bang)  # the same f_u
 
 
 @pytest.mark.slow

@@ -20,9 +20,11 @@ import numpy as np
 from ast_toolkit.agents.base import Result
 from ast_toolkit.contract import Episode
 from ast_toolkit.evaluation.base import Outcome
-from ast_toolkit.measures.behaviour import descriptors, input_descriptors
+from ast_toolkit.measures.behaviour import DESCRIPTORS, descriptors, input_descriptors
 from ast_toolkit.requirements import Requirements, Verdict, mark_falsified, robustness_fitness
 from ast_toolkit.scenario import Scenario
+
+_F_U = DESCRIPTORS.index("f_u")  # the input's dominant frequency, in both descriptor sets
 
 
 @dataclass(frozen=True)
@@ -69,7 +71,7 @@ def judge(outcomes: list[Outcome], scenario: Scenario, requirements: Requirement
             obs_sum=None if f is None else o.obs_sum, obs_sq_sum=None if f is None else o.obs_sq_sum,
             obs_count=0 if f is None else o.obs_count,
             descriptor=None if f is None else desc,
-            input_descriptor=None if f is None else input_descriptors(o.episode),
+            input_descriptor=None if f is None else input_descriptors(o.episode, f_u=float(desc[_F_U])),
             observations=None if f is None else o.observations,
             actions=None if f is None or o.observations is None else np.stack(
                 [o.episode["action_u"], o.episode["action_delay"]], axis=1),

@@ -64,8 +64,11 @@ def descriptors(episode: Episode, scenario: Scenario) -> np.ndarray:
     return np.clip(np.array([t_max_d, f_u, sink, gap], dtype=np.float64), 0.0, 1.0)
 
 
-def input_descriptors(episode: Episode) -> np.ndarray:
-    """The (5,) input descriptors of ``episode`` (see the module docstring), each in [0, 1]."""
+def input_descriptors(episode: Episode, f_u: float | None = None) -> np.ndarray:
+    """The (5,) input descriptors of ``episode`` (see the module docstring), each in [0, 1].
+
+    ``f_u``: the episode's behaviour descriptor ``f_u`` (:func:`descriptors`), the same number,
+    where the caller has it already; None: computed here."""
     u = episode["action_u"]
     if u.size == 0:
         return np.zeros(len(INPUT_DESCRIPTORS))
@@ -76,7 +79,8 @@ def input_descriptors(episode: Episode) -> np.ndarray:
     first = np.flatnonzero(mag >= 0.5)
     onset = 0.0 if first.size == 0 or h[0] <= 0.0 else float(h[first[0]]) / float(h[0])
     delay = (float(np.mean(episode["action_delay"])) + 1.0) / 2.0
-    return np.clip(np.array([amp, _dominant_frequency(u), at_limit, onset, delay], dtype=np.float64), 0.0, 1.0)
+    f_u = _dominant_frequency(u) if f_u is None else f_u
+    return np.clip(np.array([amp, f_u, at_limit, onset, delay], dtype=np.float64), 0.0, 1.0)
 
 
 def coverage_cell(desc: np.ndarray) -> tuple[int, ...]:
