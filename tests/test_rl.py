@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from ast_toolkit.agents.base import AgentError, Result, make_agent
-from ast_toolkit.agents.ramp import LipschitzPotential, LogitClassifier, MixtureBuffer
+from ast_toolkit.agents.ramp import MECHANISM_FEATURES, LipschitzPotential, LogitClassifier, MixtureBuffer, mechanism_view
+from ast_toolkit.contract import OBSERVATION
 from ast_toolkit.agents.sac import Actor, episode_transitions
 from ast_toolkit.campaign import Campaign
 from ast_toolkit.evaluation.local import SerialEvaluator
@@ -157,10 +158,45 @@ def test_the_unified_reward_logs_each_term_and_asks_for_nominal_episodes_once():
     assert m1["ramp/r_imit"] != 0.0 and m1["ramp/r_exp"] != 0.0
 
 
-@pytest.mark.parametrize("name", ["sac", "ramp_kl", "ramp_w"])
+def test_the_mechanism_view_is_height_sink_wheels_and_the_lanes_differences():
+    names = [n for n, _ in OBSERVATION]
+    obs = np.zeros((2, len(names)), np.float32)
+    at = {n: i for i, n in enumerate(names)}
+    obs[1, [at["h_agl_ft"], at["hdot_fps"], at["main_wow"], at["t_s"], at["vc_kts"]]] = [0.02, -0.4, 1.0, 0.7, 0.9]
+    obs[1, [at["com_mode"], at["mon_mode"], at["com_integrator_deg"], at["mon_integrator_deg"]]] = [1.0, 0.5, 0.3, 0.1]
+    obs[1, [at["com_order_deg"], at["mon_order_deg"], at["monitor_count"]]] = [0.25, -0.05, 0.6]
+    view = mechanism_view(obs)
+    assert [n for n, _, _ in MECHANISM_FEATURES] == ["h_agl", "hdot", "main_wow", "mode_difference",
+                                                    "integrator_difference", "order_difference", "monitor_count"]
+    assert view.dtype == np.float32 and np.array_equal(view[0], np.zeros(7, np.float32))
+    assert np.allclose(view[1], [0.02, -0.4, 1.0, 0.5, 0.2, 0.3, 0.6])  # time and airspeed are not seen
+
+
+@pytest.mark.parametrize("name", ["ramp_kl", "ramp_w"])
+def test_the_classifiers_on_the_mechanism_view_hold_and_score_seven_features(name):
+    params = {**TINY, "lambda_imit": 1.0, "explore_on": "mechanism"}
+    agent = make_agent(name, params, SPACE, 1)
+    for _ in range(2):
+        _, metrics = _fly(agent)
+    assert agent.mixture.states.shape[1] == agent.recent.states.shape[1] == agent.nominal.states.shape[1] == 7
+    assert agent.explorer.net[0].in_features == agent.imitation.net[0].in_features == 7
+    assert np.isfinite(metrics["ramp/r_exp"]) and metrics["ramp/r_exp"] != 0.0
+    # the same seed on the whole observation learns another actor: the view changes the reward
+    plain = make_agent(name, {**TINY, "lambda_imit": 1.0}, SPACE, 1)
+    for _ in range(2):
+        _fly(plain)
+    assert plain.mixture.states.shape[1] == 17
+    assert not np.array_equal(plain.actor_theta(), agent.actor_theta())
+    with pytest.raises(AgentError, match="explore_on"):
+        make_agent(name, {**TINY, "explore_on": "time"}, SPACE, 1)
+
+
+@pytest.mark.parametrize("name", ["sac", "ramp_kl", "ramp_w", "ramp_kl-mechanism"])
 def test_checkpoints_round_trip_through_json_with_transitions(name):
     params = TINY if name == "sac" else {**TINY, "lambda_imit": 1.0}
     params = {k: v for k, v in params.items() if name != "sac" or k in SAC_KEYS}
+    if name.endswith("-mechanism"):
+        name, params = name.removesuffix("-mechanism"), {**params, "explore_on": "mechanism"}
     agent = make_agent(name, params, SPACE, 1)
     for _ in range(2):
         _fly(agent)

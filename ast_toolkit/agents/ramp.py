@@ -19,6 +19,13 @@ reward of a minibatch (s, a, r_attack, s'):
   the transitions (the temporal metric: one frame is distance 1), the constraint by a penalty
   whose multiplier follows dual ascent; r_exp(s) = f(s) - E_mu f, the state's share of the
   Wasserstein estimate (the difference of potentials between the state and the past).
+* **What the classifiers see** (``explore_on``): the observation (``"observation"``, the paper's
+  choice), or the lanes' view of the mechanisms (``"mechanism"``, :data:`MECHANISM_FEATURES`):
+  the height, the vertical speed and weight on the main wheels (where the landing is), and the
+  lanes' differences of mode, integrator and order with the monitor's count (how far apart the
+  lanes are). On the observation, the classifiers tell states apart by whatever separates them
+  most, the time and the airspeed included; on the mechanism view only by where the aircraft is
+  and how the lanes part. The mixture, the recent and the nominal states are held in that view.
 * **Imitation**: r_imit is the clamped logit of a second classifier, the adversary's recent states
   (label 1) against the states of nominal, operator-flown episodes (label 0): high where the
   adversary goes and the operator never does. The nominal episodes are the ``constant_action``
@@ -35,7 +42,7 @@ state sets (own and nominal); their penalty fitness counts only in the metrics.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 import torch
@@ -54,8 +61,31 @@ from ast_toolkit.agents.torch_codec import (
     load_module_state,
     module_state,
 )
-from ast_toolkit.contract import OBS_DIM
+from ast_toolkit.contract import OBS_DIM, OBSERVATION
 from ast_toolkit.policies import NOMINAL
+
+
+_OBS = {name: i for i, (name, _) in enumerate(OBSERVATION)}
+#: The ``"mechanism"`` view of an observation: (name, entry, entry subtracted or None); each
+#: feature is the observation's entry (value / scale), or the COM entry less the MON entry
+#: (both lanes' entries share a scale).
+MECHANISM_FEATURES: tuple[tuple[str, str, str | None], ...] = (
+    ("h_agl", "h_agl_ft", None),
+    ("hdot", "hdot_fps", None),
+    ("main_wow", "main_wow", None),
+    ("mode_difference", "com_mode", "mon_mode"),
+    ("integrator_difference", "com_integrator_deg", "mon_integrator_deg"),
+    ("order_difference", "com_order_deg", "mon_order_deg"),
+    ("monitor_count", "monitor_count", None),
+)
+EXPLORE_ON = ("observation", "mechanism")
+
+
+def mechanism_view(obs: np.ndarray) -> np.ndarray:
+    """The ``"mechanism"`` features (N, len(MECHANISM_FEATURES)) of observations (N, OBS_DIM), float32."""
+    obs = np.asarray(obs, np.float32)
+    cols = [obs[:, _OBS[a]] if b is None else obs[:, _OBS[a]] - obs[:, _OBS[b]] for _, a, b in MECHANISM_FEATURES]
+    return np.stack(cols, axis=1).astype(np.float32)
 
 
 class StateSet:
@@ -242,6 +272,10 @@ class RampConfig(SACAgentConfig):
     """classifier (and potential) steps per generation (CPU: about 2 ms each at the defaults)"""
     nominal_episodes: int = Field(2, ge=1, le=64)
     """nominal episodes asked for the imitation classifier (first generation, lambda_imit > 0)"""
+    explore_on: Literal["observation", "mechanism"] = "observation"
+    """the states the classifiers (and the potential) see: the observation, or its mechanism view
+    (height, vertical speed, weight on wheels, and the lanes' differences of mode, integrator and
+    order with the monitor's count; see the module docstring)"""
 
 
 class _Ramp(SAC):
@@ -255,11 +289,17 @@ class _Ramp(SAC):
         c = self.config
         ss = np.random.SeedSequence([self.seed, seeds.RAMP]).generate_state(3)
         self.ramp_rng = np.random.default_rng(int(ss[0]))
-        self.mixture = MixtureBuffer(c.mixture_size, c.beta)
-        self.recent = StateSet(c.recent_size)
-        self.nominal = StateSet(c.recent_size)
+        self.state_dim = len(MECHANISM_FEATURES) if c.explore_on == "mechanism" else OBS_DIM
+        self.mixture = MixtureBuffer(c.mixture_size, c.beta, self.state_dim)
+        self.recent = StateSet(c.recent_size, self.state_dim)
+        self.nominal = StateSet(c.recent_size, self.state_dim)
         self.explorer = self._make_explorer(int(ss[1]))
-        self.imitation = LogitClassifier(OBS_DIM, c.classifier_hidden, c.classifier_lr, c.logit_clamp, int(ss[2]))
+        self.imitation = LogitClassifier(self.state_dim, c.classifier_hidden, c.classifier_lr, c.logit_clamp,
+                                         int(ss[2]))
+
+    def view(self, obs: np.ndarray) -> np.ndarray:
+        """What the classifiers see of observations (N, OBS_DIM): themselves, or their mechanism view."""
+        return mechanism_view(obs) if self.config.explore_on == "mechanism" else obs
 
     def _make_explorer(self, seed: int) -> LogitClassifier | LipschitzPotential:
         raise NotImplementedError
@@ -285,11 +325,11 @@ class _Ramp(SAC):
         nominal = [r.observations for a, r in zip(asked, results, strict=True)
                    if self._is_nominal(a) and r.valid and r.observations is not None and len(r.observations)]
         if nominal:
-            self.nominal.replace_all(np.concatenate(nominal).astype(np.float32), self.ramp_rng)
+            self.nominal.replace_all(self.view(np.concatenate(nominal).astype(np.float32)), self.ramp_rng)
         metrics: dict[str, float] = {}
         if not own:
             return metrics
-        states = np.concatenate(own).astype(np.float32)
+        states = self.view(np.concatenate(own).astype(np.float32))
         metrics["ramp/mixture_replaced"] = float(self.mixture.update(states, self.ramp_rng))
         self.recent.replace_all(states, self.ramp_rng)
         if c.classifier_updates and self.buffer.size:
@@ -304,8 +344,9 @@ class _Ramp(SAC):
     def _reward(self, batch: Batch) -> tuple[np.ndarray, dict[str, float]]:
         c = self.config
         r_attack = batch.rewards
-        r_exp = self.explorer.reward(batch.next_obs)
-        r_imit = self.imitation.reward(batch.next_obs)
+        seen = self.view(batch.next_obs)
+        r_exp = self.explorer.reward(seen)
+        r_imit = self.imitation.reward(seen)
         r = r_attack + c.lambda_exp * r_exp - c.lambda_imit * r_imit
         return r.astype(np.float32), {"ramp/r_attack": float(r_attack.mean()), "ramp/r_exp": float(r_exp.mean()),
                                       "ramp/r_imit": float(r_imit.mean()), "ramp/reward": float(r.mean())}
@@ -330,7 +371,7 @@ class RampKL(_Ramp):
 
     def _make_explorer(self, seed: int) -> LogitClassifier:
         c = self.config
-        return LogitClassifier(OBS_DIM, c.classifier_hidden, c.classifier_lr, c.logit_clamp, seed)
+        return LogitClassifier(self.state_dim, c.classifier_hidden, c.classifier_lr, c.logit_clamp, seed)
 
     def _train_explorer(self) -> dict[str, float]:
         c = self.config
@@ -358,7 +399,7 @@ class RampW(_Ramp):
 
     def _make_explorer(self, seed: int) -> LipschitzPotential:
         c = self.config
-        return LipschitzPotential(OBS_DIM, c.classifier_hidden, c.classifier_lr, c.lipschitz_slack, c.multiplier,
+        return LipschitzPotential(self.state_dim, c.classifier_hidden, c.classifier_lr, c.lipschitz_slack, c.multiplier,
                                   c.multiplier_lr, seed)
 
     def _train_explorer(self) -> dict[str, float]:
@@ -368,7 +409,7 @@ class RampW(_Ramp):
             tr = self.buffer.sample(c.classifier_batch, self.ramp_rng)
             wi, vi = self.explorer.train_step(self.recent.sample(c.classifier_batch, self.ramp_rng),
                                               self.mixture.sample(c.classifier_batch, self.ramp_rng),
-                                              tr.obs, tr.next_obs)
+                                              self.view(tr.obs), self.view(tr.next_obs))
             w.append(wi)
             v.append(vi)
         self.explorer.set_offset(self.mixture.sample(c.classifier_batch, self.ramp_rng))
