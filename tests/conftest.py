@@ -31,7 +31,7 @@ DEFAULT_SCENARIO = ROOT / "scenarios" / "a320_landing.toml"
 
 
 #: The example FMUs the committed scenarios name (scenarios/a320_landing_fmu.toml, scenarios/fmu_defects/).
-EXAMPLE_FMUS = ("fmi2", "debounce_gt")
+EXAMPLE_FMUS = ("fmi2", "debounce_gt", "stale_q", "mode_prev_strut")
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -1,7 +1,7 @@
-"""The mutation benchmark's held-out half (scenarios/benchmarks/held_out/manifest.toml): what it
-covers that the tuning half does not, that each entry differs from the control in its planted keys
-only, and its evidence on the real JSBSim (the crafted attack trips the entry at the recorded time and
-leaves the control's d exactly 0)."""
+"""The mutation benchmark's held-out halves (scenarios/benchmarks/held_out/manifest.toml and
+held_out_2/manifest.toml): what each covers that the tuning half does not, that each entry differs
+from the control in its planted keys only, and their evidence on the real JSBSim (the crafted attack
+trips the entry at the recorded time and leaves the control's d exactly 0)."""
 
 from __future__ import annotations
 
@@ -15,27 +15,38 @@ from ast_toolkit.experiments.runner import scenario_differences
 from ast_toolkit.sim.core import rollout
 
 ROOT = Path(__file__).resolve().parents[1]
-HELD_OUT_PATH = ROOT / "scenarios" / "benchmarks" / "held_out" / "manifest.toml"
-TUNING = load_manifest(ROOT / "scenarios" / "benchmarks" / "mutants.toml")
-HELD_OUT = load_manifest(HELD_OUT_PATH)
+BENCH = ROOT / "scenarios" / "benchmarks"
+TUNING = load_manifest(BENCH / "mutants.toml")
+HELD_OUT = load_manifest(BENCH / "held_out" / "manifest.toml")
+HELD_OUT_2 = load_manifest(BENCH / "held_out_2" / "manifest.toml")
+HALVES = {"held_out": HELD_OUT, "held_out_2": HELD_OUT_2}
 MUTANTS = [e for e in HELD_OUT.entries if e.role == "mutant"]
-TRIPPABLE = [e for e in MUTANTS if e.trippable]
+MUTANTS_2 = [e for e in HELD_OUT_2.entries if e.role == "mutant"]
+TRIPPABLE = [(h, e) for h, b in HALVES.items() for e in b.entries if e.role == "mutant" and e.trippable]
 
 
 @pytest.fixture(scope="module")
 def scenarios(example_fmus):
-    """Every held-out entry's scenario (the FMU entry's example FMU is built by then)."""
-    return check_manifest(HELD_OUT)
+    """Every held-out entry's scenario, per half (the FMU entries' example FMUs are built by then)."""
+    return {h: check_manifest(b) for h, b in HALVES.items()}
+
+
+def _mutant_paths(bench):
+    return {bench.scenario_path(e) for e in bench.entries if e.role == "mutant"}
 
 
 def test_the_halves_are_disjoint_and_share_the_control():
-    assert TUNING.manifest.half == "tuning" and HELD_OUT.manifest.half == "held-out"
-    tuning = {e.name for e in TUNING.entries if e.role == "mutant"}
-    assert not tuning & {e.name for e in MUTANTS}
-    assert not {TUNING.scenario_path(e) for e in TUNING.entries if e.role == "mutant"} & {
-        HELD_OUT.scenario_path(e) for e in MUTANTS}
-    assert HELD_OUT.scenario_path(HELD_OUT.control) == TUNING.scenario_path(TUNING.control)
-    assert not [e for e in HELD_OUT.entries if e.role == "default"]
+    assert TUNING.manifest.half == "tuning"
+    benches = [TUNING, HELD_OUT, HELD_OUT_2]
+    for i, a in enumerate(benches):
+        for b in benches[i + 1:]:
+            assert not {e.name for e in a.entries if e.role == "mutant"} & {e.name for e in b.entries
+                                                                           if e.role == "mutant"}
+            assert not _mutant_paths(a) & _mutant_paths(b)
+    for bench in (HELD_OUT, HELD_OUT_2):
+        assert bench.manifest.half == "held-out"
+        assert bench.scenario_path(bench.control) == TUNING.scenario_path(TUNING.control)
+        assert not [e for e in bench.entries if e.role == "default"]
 
 
 def test_held_out_covers_what_the_tuning_half_does_not():
@@ -55,9 +66,27 @@ def test_held_out_covers_what_the_tuning_half_does_not():
     assert any(not e.trippable for e in MUTANTS)
 
 
-def test_each_held_out_mutant_differs_from_the_control_by_its_planted_keys_only(scenarios):
-    control = scenarios[HELD_OUT.control.name]
-    for e in MUTANTS:
+def test_the_second_held_out_half_covers_what_neither_earlier_half_does():
+    """At least 10 mutants, written after the first held-out half: most of them in COM, two pairs of
+    gains off together, a flare-bias ramp planted in neither earlier half, and defects in an FMU
+    lane on each side (COM's debounce and stale pitch-rate sample, MON's mode machine a stale strut)."""
+    assert len(MUTANTS_2) >= 10
+    assert len([e for e in MUTANTS_2 if e.lane == "com"]) >= 6
+    assert len([e for e in MUTANTS_2 if len(e.factors) == 2]) >= 2
+    earlier = {f for b in (TUNING, HELD_OUT) for e in b.entries if e.role == "mutant" for f in e.factors}
+    keys = {f for e in MUTANTS_2 for f in e.factors}
+    assert "param:flare_bias_ramp_s" in keys - earlier
+    fmu_lanes = {e.lane for e in MUTANTS_2 if e.factors[0] in LAW_FACTORS}
+    assert fmu_lanes == {"com", "mon"}
+    assert len([e for e in MUTANTS_2 if e.trippable]) >= 8
+    assert any(not e.trippable for e in MUTANTS_2)
+
+
+@pytest.mark.parametrize("half", list(HALVES))
+def test_each_held_out_mutant_differs_from_the_control_by_its_planted_keys_only(half, scenarios):
+    bench, scenarios = HALVES[half], scenarios[half]
+    control = scenarios[bench.control.name]
+    for e in (e for e in bench.entries if e.role == "mutant"):
         diff = scenario_differences(control, scenarios[e.name])
         want = e.expected_keys()
         if want is None:  # a lane flying another law: its law keys only, in its own lane
@@ -69,17 +98,19 @@ def test_each_held_out_mutant_differs_from_the_control_by_its_planted_keys_only(
         assert scenarios[e.name].fcc.lane_params(other) == control.fcc.lane_params(other), e.name
 
 
-def test_untrippable_held_out_mutants_record_their_searches(scenarios):
-    for e in MUTANTS:
-        if not e.trippable:
+@pytest.mark.parametrize("half", list(HALVES))
+def test_untrippable_held_out_mutants_record_their_searches(half, scenarios):
+    for e in HALVES[half].entries:
+        if e.role == "mutant" and not e.trippable:
             assert e.searches and e.note, e.name
             for s in e.searches:
-                assert s.best_sustained_d_deg < scenarios[e.name].monitor.threshold_deg, e.name
+                assert s.best_sustained_d_deg < scenarios[half][e.name].monitor.threshold_deg, e.name
 
 
 @pytest.mark.slow  # full landings, one per mutant and the control
-@pytest.mark.parametrize("entry", TRIPPABLE, ids=lambda e: e.name)
-def test_crafted_attack_trips_its_held_out_mutant_and_not_the_control(entry, scenarios):
+@pytest.mark.parametrize(("half", "entry"), TRIPPABLE, ids=lambda x: x if isinstance(x, str) else x.name)
+def test_crafted_attack_trips_its_held_out_mutant_and_not_the_control(half, entry, scenarios):
+    scenarios = scenarios[half]
     sc = scenarios[entry.name]
     ep = rollout(entry.attack.policy(sc.fcc.frame_s), sc, entry.seed)
     trip = ep.oracles["monitor_trip"]
