@@ -151,6 +151,37 @@ def bench_ray_cmd(
                   f"{', '.join(f'{r:.3f}' for r in b.ratios)}")
 
 
+@bench_app.command("battery")
+def bench_battery_cmd(
+    scenario: Annotated[Path | None, typer.Argument(help=SCENARIO_HELP)] = None,
+    seed: Annotated[int, typer.Option(help="the episode seed")] = 0,
+    all_attacks: Annotated[bool, typer.Option("--all", help="fly every attack, not only up to the first trip")] = False,
+) -> None:
+    """The battery of scripted attacks an engineer flies first (held set-points, bang-bang, the
+    bounce, square waves from heights and events; ast_toolkit.experiments.battery), in order, until
+    the first monitor trip: the attack that tripped and when, or the best d held for the monitor's
+    confirmation frames."""
+    import json
+
+    from rich.progress import Progress
+
+    from ast_toolkit.experiments.battery import battery, fly_battery
+
+    sc = load(scenario)
+    total = sum(1 for _ in battery())
+    with Progress(console=console, transient=True) as bar:
+        task = bar.add_task("flying the battery", total=total)
+        res = fly_battery(sc, seed, stop_at_trip=not all_attacks,
+                          on_attack=lambda n, _spec: bar.update(task, completed=n))
+    if res.tripped is not None:
+        console.print(f"tripped: {json.dumps(res.tripped)} at {res.trip_time_s:.2f} s", highlight=False, soft_wrap=True)
+    else:
+        console.print(f"no trip in {res.flown} attacks", highlight=False)
+    console.print(f"attacks flown: {res.flown} of {total} (seed {seed})", highlight=False)
+    console.print(f"best d held for {sc.monitor.confirm_frames} frames: {res.best_sustained_d_deg:.3f} deg, by "
+                  f"{json.dumps(res.best_attack)}", highlight=False, soft_wrap=True)
+
+
 @bench_app.command("sac-pendulum")
 def bench_sac_pendulum_cmd(
     steps: Annotated[int, typer.Option(min=1, help="environment steps of training")] = 15_000,
