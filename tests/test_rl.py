@@ -7,10 +7,16 @@ import pytest
 import torch
 
 from ast_toolkit.agents.base import AgentError, Result, make_agent
-from ast_toolkit.agents.ramp import MECHANISM_FEATURES, LipschitzPotential, LogitClassifier, MixtureBuffer, mechanism_view
-from ast_toolkit.contract import OBSERVATION
+from ast_toolkit.agents.ramp import (
+    MECHANISM_FEATURES,
+    LipschitzPotential,
+    LogitClassifier,
+    MixtureBuffer,
+    mechanism_view,
+)
 from ast_toolkit.agents.sac import Actor, episode_transitions
 from ast_toolkit.campaign import Campaign
+from ast_toolkit.contract import OBSERVATION
 from ast_toolkit.evaluation.local import SerialEvaluator
 from ast_toolkit.policies import policy_from_spec
 from ast_toolkit.policies.params import GaussianMLPPolicy, parameterisation

@@ -64,7 +64,6 @@ from ast_toolkit.agents.torch_codec import (
 from ast_toolkit.contract import OBS_DIM, OBSERVATION
 from ast_toolkit.policies import NOMINAL
 
-
 _OBS = {name: i for i, (name, _) in enumerate(OBSERVATION)}
 #: The ``"mechanism"`` view of an observation: (name, entry, entry subtracted or None); each
 #: feature is the observation's entry (value / scale), or the COM entry less the MON entry
