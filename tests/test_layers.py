@@ -203,7 +203,9 @@ def test_the_lane_law_and_the_attribution_sit_beside_the_contract_and_the_scenar
                                           "ast_toolkit.scenario"}
     # The FMU checks read the model description and load nothing: only the lane contract beside them.
     assert graph["ast_toolkit.lanes.fmu_model"] <= {"ast_toolkit.lanelaw"}
-    assert graph["ast_toolkit.lanes.fmu"] <= {"ast_toolkit.lanelaw", "ast_toolkit.lanes.fmu_model"}
+    assert graph["ast_toolkit.lanes.fmu_process"] <= {"ast_toolkit.lanes.fmu_model"}
+    assert graph["ast_toolkit.lanes.fmu"] <= {"ast_toolkit.lanelaw", "ast_toolkit.lanes.fmu_model",
+                                              "ast_toolkit.lanes.fmu_process"}
     replay = {"ast_toolkit.contract", "ast_toolkit.lanes", "ast_toolkit.lanelaw", "ast_toolkit.scenario",
               "ast_toolkit.measures.causes", "ast_toolkit.measures.law_attribution"}
     for name in ("attribution", "causes", "law_attribution"):

@@ -77,14 +77,13 @@ MECHANISM_FEATURES: tuple[tuple[str, str, str | None], ...] = (
     ("order_difference", "com_order_deg", "mon_order_deg"),
     ("monitor_count", "monitor_count", None),
 )
-EXPLORE_ON = ("observation", "mechanism")
 
 
 def mechanism_view(obs: np.ndarray) -> np.ndarray:
     """The ``"mechanism"`` features (N, len(MECHANISM_FEATURES)) of observations (N, OBS_DIM), float32."""
     obs = np.asarray(obs, np.float32)
     cols = [obs[:, _OBS[a]] if b is None else obs[:, _OBS[a]] - obs[:, _OBS[b]] for _, a, b in MECHANISM_FEATURES]
-    return np.stack(cols, axis=1).astype(np.float32)
+    return np.stack(cols, axis=1)
 
 
 class StateSet:

@@ -24,22 +24,14 @@ life of the process.
 
 from __future__ import annotations
 
-import atexit
 import ctypes
-import io
 import itertools
-import os
-import shutil
-import tempfile
 import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
-import fmpy
-from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-from fmpy.fmi2 import defaultCallbacks as _fmpy_fmi2_callbacks
+from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 from fmpy.model_description import ModelVariable
 
@@ -58,11 +50,11 @@ from ast_toolkit.lanes.fmu_model import (
     check_starts,
     one_line,
 )
+from ast_toolkit.lanes.fmu_process import FMI_WARNING, extract, fmi2_callbacks, fmi3_logger, messages
 
 __all__ = ["TOOLKIT_SIGNALS", "FmuError", "FmuLane", "FmuLaw", "FmuSnapshot", "Signal"]
 
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
-_FMI_WARNING = 1
 _FMI_FATAL = 4
 
 
@@ -132,77 +124,6 @@ class FmuLaw:
         return f"FmuLaw({self.identity.describe()}, source={self._spec.source!r}, start={self._start!r})"
 
 
-# -- extraction ---------------------------------------------------------------------------------------
-
-_cache_root: Path | None = None
-_cache_pid = -1
-_extracted: dict[tuple[str, int], Path] = {}
-_instance_slots = itertools.count(1)
-
-
-def _cache_folder() -> Path:
-    """This process's extraction folder (a forked child makes its own)."""
-    global _cache_root, _cache_pid
-    if _cache_root is None or _cache_pid != os.getpid():
-        _cache_root = Path(tempfile.mkdtemp(prefix="ast_toolkit_fmu."))
-        _cache_pid = os.getpid()
-        _extracted.clear()
-        atexit.register(shutil.rmtree, _cache_root, ignore_errors=True)
-    return _cache_root
-
-
-def _extract(spec: FmuSpec) -> Path:
-    """The folder ``spec``'s FMU is extracted to: one per digest, or one per instance for an FMU that
-    can be instantiated only once per process (each copy of its library is loaded apart)."""
-    root = _cache_folder()
-    key = (spec.data_sha256, next(_instance_slots) if spec.once_per_process else 0)
-    folder = _extracted.get(key)
-    if folder is None:
-        folder = root / f"{spec.data_sha256[:20]}-{key[1]}"
-        tmp = Path(tempfile.mkdtemp(prefix=".extract.", dir=root))
-        fmpy.extract(io.BytesIO(spec.data), unzipdir=tmp)
-        os.replace(tmp, folder)
-        _extracted[key] = folder
-    return folder
-
-
-# -- logging ----------------------------------------------------------------------------------
-# fmpy formats an FMI 2.0 logger's variadic arguments in a native proxy that calls one Python logger for
-# the whole process; each lane passes its own componentEnvironment, which routes the message back to it.
-
-_messages: dict[int, str] = {}
-
-
-def _fmi2_log(environment: int | None, instance_name: bytes, status: int, category: bytes, message: bytes) -> None:
-    if status > _FMI_WARNING and message:
-        _messages[environment or 0] = message.decode("utf-8", errors="replace")
-
-
-_fmi2_logger = fmi2CallbackLoggerTYPE(_fmi2_log)
-
-
-def _fmi3_logger(lane_id: int) -> Any:
-    """An FMI 3.0 logMessage callback that keeps a lane's last error message."""
-
-    def log(environment: Any, status: int, category: bytes, message: bytes) -> None:
-        if status > _FMI_WARNING and message:
-            _messages[lane_id] = message.decode("utf-8", errors="replace")
-
-    return log
-
-
-def _fmi2_callbacks(environment: int) -> fmi2CallbackFunctions:
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = _fmi2_logger
-    callbacks.allocateMemory = _fmpy_fmi2_callbacks.allocateMemory
-    callbacks.freeMemory = _fmpy_fmi2_callbacks.freeMemory
-    callbacks.componentEnvironment = environment
-    from fmpy.logging import addLoggerProxy
-
-    addLoggerProxy(ctypes.byref(callbacks))
-    return callbacks
-
-
 # -- lanes --------------------------------------------------------------------------------------------
 
 _lane_ids = itertools.count(1)
@@ -262,7 +183,7 @@ class FmuLane:
         self._fmi3 = spec.fmi3
         self._prefix = "fmi3" if spec.fmi3 else "fmi2"
         self._frame_s = float(law.frame_s)
-        folder = _extract(spec)
+        folder = extract(spec)
         self._library_path = str(folder / spec.library)
         kwargs = {"guid": spec.guid, "unzipDirectory": str(folder), "modelIdentifier": spec.model_identifier,
                   "instanceName": f"{spec.model_identifier}_{self._id}"}
@@ -386,17 +307,17 @@ class FmuLane:
         values[3] = strut_ft
         self._t.value = self._k * self._frame_s
         status = self._set_real(*self._set_args)
-        if status > _FMI_WARNING:
+        if status > FMI_WARNING:
             self._fault("setting the samples", status)
         status = self._do_step(*self._step_args)
-        if status > _FMI_WARNING:
+        if status > FMI_WARNING:
             self._fault("doStep", status)
         if self._fmi3 and (self._terminate.value or self._early.value):
             self._fault("doStep (it asks to terminate the simulation)" if self._terminate.value
                         else "doStep (it returned early)")
         for function, args in self._get_calls:
             status = function(*args)
-            if status > _FMI_WARNING:
+            if status > FMI_WARNING:
                 self._fault("getting the outputs", status)
         self._k += 1
         return self._order[0]
@@ -479,7 +400,7 @@ class FmuLane:
         if mode is not None and (isinstance(mode, bool) or mode not in (0, 1, 2)):
             raise LawError(f"{self._source}: force_mode({mode!r}): the mode is None, 0, 1 or 2")
         self._force_value[0] = -1 if mode is None else int(mode)
-        if self._set_int(*self._force_args) > _FMI_WARNING:
+        if self._set_int(*self._force_args) > FMI_WARNING:
             raise LaneFault(f"{self._source}: setting force_mode = {self._force_value[0]} was refused"
                             f"{self._fmu_says()}")
 
@@ -517,9 +438,9 @@ class FmuLane:
     def _instantiate(self) -> None:
         slave = self._slave
         if self._fmi3:
-            slave.instantiate(logMessage=_fmi3_logger(self._id))
+            slave.instantiate(logMessage=fmi3_logger(self._id))
         else:
-            self._callbacks = _fmi2_callbacks(self._id)
+            self._callbacks = fmi2_callbacks(self._id)
             slave.instantiate(callbacks=self._callbacks)
         self._component.value = slave.component
         self._instantiated = True
@@ -534,10 +455,10 @@ class FmuLane:
         self._handles.clear()
 
     def _messages_clear(self) -> None:
-        _messages.pop(self._id, None)
+        messages.pop(self._id, None)
 
     def _fmu_says(self) -> str:
-        message = _messages.pop(self._id, None)
+        message = messages.pop(self._id, None)
         return f" ({' '.join(message.split())})" if message else ""
 
     def _set_starts(self, trim_order_deg: float) -> None:
@@ -560,7 +481,7 @@ class FmuLane:
 
     def _refresh_outputs(self, after: str) -> None:
         for function, args in self._get_calls:
-            if function(*args) > _FMI_WARNING:
+            if function(*args) > FMI_WARNING:
                 raise LaneFault(f"{self._source}: getting the outputs after {after} was refused{self._fmu_says()}")
 
     def _fault(self, what: str, status: int | None = None) -> None:
@@ -584,7 +505,7 @@ class FmuLane:
 def _release(raw: ctypes.CDLL, prefix: str, component: ctypes.c_void_p, scratch: ctypes.c_void_p,
              lane_id: int) -> None:
     """Free a lane's FMU instance and its restore buffer (at close, or when the lane is collected)."""
-    _messages.pop(lane_id, None)
+    messages.pop(lane_id, None)
     if component.value and scratch.value:
         getattr(raw, f"{prefix}FreeFMU{'State' if prefix == 'fmi3' else 'state'}")(component, ctypes.byref(scratch))
     if component.value:
