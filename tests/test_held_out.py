@@ -1,7 +1,8 @@
-"""The mutation benchmark's held-out halves (scenarios/benchmarks/held_out/manifest.toml and
-held_out_2/manifest.toml): what each covers that the tuning half does not, that each entry differs
-from the control in its planted keys only, and their evidence on the real JSBSim (the crafted attack
-trips the entry at the recorded time and leaves the control's d exactly 0)."""
+"""The mutation benchmark's held-out halves (scenarios/benchmarks/held_out/manifest.toml,
+held_out_2/manifest.toml and held_out_3/manifest.toml): what each covers that the tuning half does
+not, that each entry differs from the control in its planted keys only, and their evidence on the
+real JSBSim (the crafted attack trips the entry at the recorded time and leaves the control's d
+exactly 0)."""
 
 from __future__ import annotations
 
@@ -19,9 +20,11 @@ BENCH = ROOT / "scenarios" / "benchmarks"
 TUNING = load_manifest(BENCH / "mutants.toml")
 HELD_OUT = load_manifest(BENCH / "held_out" / "manifest.toml")
 HELD_OUT_2 = load_manifest(BENCH / "held_out_2" / "manifest.toml")
-HALVES = {"held_out": HELD_OUT, "held_out_2": HELD_OUT_2}
+HELD_OUT_3 = load_manifest(BENCH / "held_out_3" / "manifest.toml")
+HALVES = {"held_out": HELD_OUT, "held_out_2": HELD_OUT_2, "held_out_3": HELD_OUT_3}
 MUTANTS = [e for e in HELD_OUT.entries if e.role == "mutant"]
 MUTANTS_2 = [e for e in HELD_OUT_2.entries if e.role == "mutant"]
+MUTANTS_3 = [e for e in HELD_OUT_3.entries if e.role == "mutant"]
 TRIPPABLE = [(h, e) for h, b in HALVES.items() for e in b.entries if e.role == "mutant" and e.trippable]
 
 
@@ -37,13 +40,13 @@ def _mutant_paths(bench):
 
 def test_the_halves_are_disjoint_and_share_the_control():
     assert TUNING.manifest.half == "tuning"
-    benches = [TUNING, HELD_OUT, HELD_OUT_2]
+    benches = [TUNING, HELD_OUT, HELD_OUT_2, HELD_OUT_3]
     for i, a in enumerate(benches):
         for b in benches[i + 1:]:
             assert not {e.name for e in a.entries if e.role == "mutant"} & {e.name for e in b.entries
                                                                            if e.role == "mutant"}
             assert not _mutant_paths(a) & _mutant_paths(b)
-    for bench in (HELD_OUT, HELD_OUT_2):
+    for bench in (HELD_OUT, HELD_OUT_2, HELD_OUT_3):
         assert bench.manifest.half == "held-out"
         assert bench.scenario_path(bench.control) == TUNING.scenario_path(TUNING.control)
         assert not [e for e in bench.entries if e.role == "default"]
@@ -80,6 +83,33 @@ def test_the_second_held_out_half_covers_what_neither_earlier_half_does():
     assert fmu_lanes == {"com", "mon"}
     assert len([e for e in MUTANTS_2 if e.trippable]) >= 8
     assert any(not e.trippable for e in MUTANTS_2)
+
+
+def _planted_defects(bench, scenarios):
+    """Each parameter mutant's defect: its lane, its planted keys and their values in that lane."""
+    return {(e.lane, e.planted, tuple(getattr(scenarios[e.name].fcc.lane_params(e.lane), f.removeprefix("param:"))
+                                      for f in e.factors))
+            for e in bench.entries if e.role == "mutant" and not set(e.factors) & set(LAW_FACTORS)}
+
+
+def test_the_third_held_out_half_covers_what_no_earlier_half_does(scenarios):
+    """Ten mutants, all trippable, written after the first two held-out halves: no defect (lane,
+    planted keys and their values) of an earlier half, most of them in COM and some in MON, five
+    with two keys off together, a nose-up order limit near the envelope and ground and air debounces a few frames
+    off. Its washout, flare-exit and FMU-lane defects did not trip and are listed in the manifest's
+    header as dropped, not kept as entries."""
+    assert len(MUTANTS_3) >= 10
+    assert all(e.trippable for e in MUTANTS_3)
+    earlier = _planted_defects(TUNING, check_manifest(TUNING))
+    for half in ("held_out", "held_out_2"):
+        earlier |= _planted_defects(HALVES[half], scenarios[half])
+    assert not _planted_defects(HELD_OUT_3, scenarios["held_out_3"]) & earlier
+    assert len([e for e in MUTANTS_3 if e.lane == "com"]) >= 6
+    assert len([e for e in MUTANTS_3 if e.lane == "mon"]) >= 3
+    assert len([e for e in MUTANTS_3 if len(e.factors) == 2]) >= 5
+    keys = {f for e in MUTANTS_3 for f in e.factors}
+    for wanted in ("param:order_min_deg", "param:ground_debounce_frames", "param:air_debounce_frames"):
+        assert wanted in keys, wanted
 
 
 @pytest.mark.parametrize("half", list(HALVES))
