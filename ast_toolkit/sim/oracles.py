@@ -43,7 +43,8 @@ if AircraftState._fields != AIRCRAFT_COLUMNS:
 def state_fault(s: AircraftState) -> str | None:
     """Why the simulation cannot stand for state ``s``: ``nonfinite_state``, ``divergence`` (height
     below -20 ft or pitch beyond 90 deg), or None."""
-    if not all(math.isfinite(v) for v in s):
+    # A NaN or an infinity anywhere makes the sum not finite; only then is each value looked at.
+    if not math.isfinite(sum(s)) and not all(math.isfinite(v) for v in s):
         return "nonfinite_state"
     if s.h_agl_ft < -20.0 or abs(s.theta_deg) > 90.0:
         return "divergence"
