@@ -64,3 +64,22 @@ def test_bench_battery_prints_the_trip_and_refuses_a_missing_file(tmp_path):
     missing = runner.invoke(app, ["bench", "battery", str(tmp_path / "nope.toml")])
     assert missing.exit_code == 2
     assert "nope.toml" in missing.output and "Traceback" not in missing.output
+
+
+def test_the_battery_parameterisation_names_each_attack_by_one_number_in_order():
+    from ast_toolkit.policies.battery import BATTERY_SIZE, battery_attack, battery_index
+    from ast_toolkit.policies.params import parameterisation
+
+    space = parameterisation("battery", frame_s=0.02)
+    assert space.dim == 1 and space.bounded
+    nodes = np.linspace(-1.0, 1.0, BATTERY_SIZE)  # grid search's lattice with points = BATTERY_SIZE
+    assert [battery_index([x]) for x in nodes] == list(range(BATTERY_SIZE))
+    specs = list(battery())
+    for i in (0, 10, 33, 73, 74, 138):
+        policy = space.make(np.array([nodes[i]]))
+        assert policy.spec() == policy_from_spec(battery_attack(specs[i], 0.02)[1]).spec()
+    assert space.make(np.array([-1.0])).spec()["params"]["u"] == 0.0  # no input first
+    assert space.make(np.array([7.0])).spec() == space.make(np.array([1.0])).spec()  # clipped into the box
+    assert space.make(np.array([-1.0])).spec()["params"]["frame_s"] == 0.02  # the scenario's frame
+    with pytest.raises(ValueError, match="a battery vector has 1 entry"):
+        battery_index([0.0, 0.0])

@@ -226,7 +226,7 @@ def test_the_policies_depend_on_the_contract_the_file_codec_and_the_seed_streams
     graph = import_graph()
     assert graph["ast_toolkit.fileio"] == set() and graph["ast_toolkit.seeds"] == set()
     policies = {m for m in graph if m == "ast_toolkit.policies" or m.startswith("ast_toolkit.policies.")}
-    assert policies == {"ast_toolkit.policies", *(f"ast_toolkit.policies.{m}" for m in ("attacks", "base", "branch", "event", "families", "nominal", "params"))}
+    assert policies == {"ast_toolkit.policies", *(f"ast_toolkit.policies.{m}" for m in ("attacks", "base", "battery", "branch", "event", "families", "nominal", "params"))}
     for m in sorted(policies):
         assert graph[m] <= policies | {"ast_toolkit.contract", "ast_toolkit.fileio", "ast_toolkit.seeds"}, (m, graph[m] - policies)
 

@@ -135,19 +135,21 @@ def test_the_default_scenario_flies_the_portfolio_and_its_example_arms_are_the_d
     assert PortfolioConfig(arms=arms) == PortfolioConfig()
     assert [(a.agent, a.policy, a.share) for a in PortfolioConfig().arms] == [
         ("cmaes", "fourier", 1.0), ("cmaes", "tone", 1.0), ("random", "event", 2.0), ("random", "square", 1.0),
-        ("random", "pulse", 1.0)]
-    assert [a.flat for a in PortfolioConfig().arms] == ["sobol", "sobol", "climb", "climb", "climb"]
-    assert [a.corners for a in PortfolioConfig().arms] == [False, True, False, False, False]
+        ("random", "pulse", 1.0), ("grid", "battery", 6.0)]
+    assert [a.flat for a in PortfolioConfig().arms] == ["sobol", "sobol", "climb", "climb", "climb", "climb"]
+    assert [a.corners for a in PortfolioConfig().arms] == [False, True, False, False, False, False]
     assert tomllib.loads(text)["campaign"]["agent"] == "portfolio"
-    # Generations of 12 (cmaes, dimension 18), 7 (cmaes, dimension 3) and 10 (random): episodes per
-    # share after each: [12, 0, 0, 0, 0] [12, 7, 0, 0, 0] [12, 7, 5, 0, 0] [12, 7, 5, 10, 0]
-    # [12, 7, 5, 10, 10] [12, 7, 10, 10, 10] [12, 14, 10, 10, 10] [12, 14, 15, 10, 10].
+    # Generations of 12 (cmaes, dimension 18), 7 (cmaes, dimension 3), 10 (random) and 10 (grid, share
+    # 6): episodes per share after each: [12, 0, 0, 0, 0, 0] [12, 7, 0, 0, 0, 0] [12, 7, 5, 0, 0, 0]
+    # [12, 7, 5, 10, 0, 0] [12, 7, 5, 10, 10, 0] [12, 7, 5, 10, 10, 1.7] [.., 3.3] [.., 5] (tie: the
+    # event arm first) [12, 7, 10, 10, 10, 5] [.., 6.7] [.., 8.3].
     agent = make_agent("portfolio", {}, SPACE, 0)
     order = []
-    for _ in range(8):
+    for _ in range(11):
         _tell_all(agent)
         order.append(agent.spaces[agent.current])
-    assert order == ["fourier", "tone", "event", "square", "pulse", "event", "tone", "event"]
+    assert order == ["fourier", "tone", "event", "square", "pulse", "battery", "battery", "battery", "event",
+                     "battery", "battery"]
 
 
 def test_a_bad_arm_in_the_scenario_file_is_one_line_naming_the_file_and_key(tmp_path):
@@ -184,7 +186,7 @@ def test_run_json_names_the_arms_as_the_campaigns_policy(tmp_path):
     assert info["agent"] == "portfolio" and info["policy"] == "arms random/mlp, cmaes/tone; shares 1, 3"
     default = make_agent("portfolio", {}, SPACE, 0)
     assert default.policy_label == ("arms cmaes/fourier+sobol, cmaes/tone+corners+sobol, random/event, random/square, "
-                                    "random/pulse; shares 1, 1, 2, 1, 1")
+                                    "random/pulse, grid/battery; shares 1, 1, 2, 1, 1, 6")
     assert make_agent("cmaes", {}, parameterisation("tone"), 0).policy_label == "tone"
     assert len((tmp_path / "run" / "episodes.csv").read_text().splitlines()) == 2  # one generation of random's 1
 
@@ -206,7 +208,8 @@ def test_a_checkpoint_of_other_arms_is_refused_before_anything_is_read():
     state = old.state_dict()
     new = make_agent("portfolio", {}, SPACE, 0)
     with pytest.raises(OlderCheckpointError, match=r"arms \(random/mlp, cmaes/event\) are not those .* "
-                                                   r"\(cmaes/fourier\+sobol, cmaes/tone\+corners\+sobol, random/event, random/square, random/pulse\)"):
+                                                   r"\(cmaes/fourier\+sobol, cmaes/tone\+corners\+sobol, random/event, random/square, random/pulse, "
+                                                   r"grid/battery\)"):
         new.check_state(state)
     # A checkpoint written before the arms were recorded: told apart by its arms' attackers.
     legacy = {**state, "agent": {k: v for k, v in state["agent"].items() if k != "arm_names"}}
@@ -435,3 +438,20 @@ def test_a_resumed_novelty_campaign_flies_what_an_uninterrupted_one_flies(resume
 
     lines = resumed_flies_the_whole(short, 8, 4, files=("history.jsonl", "episodes.csv"))
     assert len(lines) == 8
+
+
+def test_the_battery_arm_flies_each_scripted_attack_once_in_order_then_retires():
+    from ast_toolkit.policies.battery import BATTERY_SIZE, battery, battery_attack
+
+    agent = make_agent("portfolio", {}, SPACE, 0)
+    flown, total = [], 0
+    while not agent.arms[-1].done:
+        cands = _tell_all(agent, fitness=lambda c: 0.0)
+        total += len(cands)
+        flown += [SPACE.make(c.theta, **c.extra).spec() for c in cands if c.extra["space"] == "battery"]
+    assert [battery_attack(spec)[0].spec() for spec in battery()] == flown and len(flown) == BATTERY_SIZE == 139
+    # Its share is the other arms' together: it has flown its last attack by about twice its size.
+    assert 2 * BATTERY_SIZE - 20 <= total <= 2 * BATTERY_SIZE + 20
+    for _ in range(5):  # retired: the other arms share the generations
+        _tell_all(agent, fitness=lambda c: 0.0)
+        assert agent.spaces[agent.current] != "battery"

@@ -12,17 +12,22 @@ over five campaigns, from 4 in 150 to none in 260). The portfolio runs several a
 parameterisation and with its own state, and gives each generation to the arm that has used the
 least of its share of the episodes so far (ties: the first arm).
 
-The default arms (:func:`_default_arms`) are those three and two of the input families engineers
+The default arms (:func:`_default_arms`) are those three, two of the input families engineers
 test first (:mod:`ast_toolkit.policies.families`): random square waves and bang-bang, and random
 steps, pulses and doublets, for the defects that give no signal until an input crosses a line (a
 limiter one lane reaches, a mode threshold one lane crosses), where a climb on d has nothing to
-follow. The two CMA-ES arms cover their box by a scrambled Sobol' sequence after a generation
-whose fitness is flat (``flat = "sobol"``), and the tone arm flies the 8 corners of its box first
-(``corners = true``: full amplitude, the top frequency, the largest delay), the boundary values a
-robustness test plan tries first. Shares 1, 1, 2, 1, 1: a third of the episodes to the
-event arm, a sixth to each other. They are chosen on the mutation benchmark's tuning half and
-scored on its held-out half (reports/benchmarks/mutants/); the earlier default, the first three
-arms with shares 1, 1, 2 and no coverage, is reachable by naming them in ``arms``.
+follow; and the battery (:mod:`ast_toolkit.policies.battery`): grid search over the 139 scripted
+attacks, each flown once, for the defects a held full-authority input or a lane-rate bang-bang
+trips and random draws reach seldom. The two CMA-ES arms cover their box by a scrambled Sobol'
+sequence after a generation whose fitness is flat (``flat = "sobol"``), and the tone arm flies the
+8 corners of its box first (``corners = true``: full amplitude, the top frequency, the largest
+delay), the boundary values a robustness test plan tries first. Shares 1, 1, 2, 1, 1 and
+:data:`BATTERY_SHARE` (6): the battery arm takes about half of the episodes until it has flown its
+attacks (by about episode 280), then retires. The search arms are chosen on the mutation
+benchmark's tuning half; the battery arm was added after the first two held-out halves had been
+scored, so the third held-out half scores the default (reports/benchmarks/mutants/). The earlier
+defaults (the five search arms; the first three arms with shares 1, 1, 2 and no coverage) are
+reachable by naming them in ``arms``.
 
 Configuration (``[campaign.params]``)::
 
@@ -65,6 +70,7 @@ from ast_toolkit.agents.base import (
 )
 from ast_toolkit.agents.coverage import MAX_CORNER_DIM, Cover, NoveltyCover, corners, is_flat
 from ast_toolkit.agents.torch_codec import OlderCheckpointError
+from ast_toolkit.policies.battery import BATTERY_SIZE
 
 
 class ArmConfig(BaseModel):
@@ -92,17 +98,25 @@ class ArmConfig(BaseModel):
     its attacker"""
 
 
+#: The battery arm's share: as many episodes as the other default arms together, so it has flown all
+#: of its attacks by about twice :data:`~ast_toolkit.policies.battery.BATTERY_SIZE` episodes (within
+#: the main job's 300), and then retires.
+BATTERY_SHARE = 6.0
+
+
 def _default_arms() -> list[ArmConfig]:
     return [ArmConfig(agent="cmaes", policy="fourier", flat="sobol"),
             ArmConfig(agent="cmaes", policy="tone", flat="sobol", corners=True),
             ArmConfig(agent="random", policy="event", share=2.0),
-            ArmConfig(agent="random", policy="square"), ArmConfig(agent="random", policy="pulse")]
+            ArmConfig(agent="random", policy="square"), ArmConfig(agent="random", policy="pulse"),
+            ArmConfig(agent="grid", policy="battery", params={"points": BATTERY_SIZE}, share=BATTERY_SHARE)]
 
 
 class PortfolioConfig(AgentConfig):
     arms: list[ArmConfig] = Field(default_factory=_default_arms, min_length=1, max_length=16)
     """the attackers, in order (default: cmaes on fourier and on tone, each covering by Sobol' after a flat
-    generation; random on event, square and pulse; shares 1, 1, 2, 1, 1)"""
+    generation; random on event, square and pulse; grid over the battery, each attack once; shares 1, 1,
+    2, 1, 1, 6)"""
 
 
 @register
@@ -178,7 +192,8 @@ class Portfolio(Agent):
     @property
     def policy_label(self) -> str:
         """The arms and their shares; for the default arms ``arms cmaes/fourier+sobol,
-        cmaes/tone+corners+sobol, random/event, random/square, random/pulse; shares 1, 1, 2, 1, 1``."""
+        cmaes/tone+corners+sobol, random/event, random/square, random/pulse, grid/battery; shares 1, 1, 2, 1, 1,
+        6``."""
         return f"arms {', '.join(self._arm_names())}; shares " + ", ".join(f"{a.share:g}" for a in self.config.arms)
 
     @property

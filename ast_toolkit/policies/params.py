@@ -23,6 +23,8 @@ A :class:`Parameterisation` turns a flat vector ``theta`` (shape ``(dim,)``) int
   (:mod:`ast_toolkit.policies.families`): square waves and bang-bang from the lane rate, steps,
   pulses and doublets, the 3-2-1-1, each started by an event or a height, and sticky
   piecewise-constant signals over the whole episode; 9, 7, 6 and 17 numbers in [-1, 1].
+* ``battery``: one number in [-1, 1] naming one of the 139 scripted attacks engineers fly first
+  (:mod:`ast_toolkit.policies.battery`), in their order: grid search with 139 points flies each once.
 
 The signals count time in frames of the scenario's ``fcc.frame_s`` (:func:`parameterisation` takes
 it; a spec without ``frame_s`` is the 10 ms frame it was saved for).
@@ -50,6 +52,7 @@ from ast_toolkit.policies.base import (
     policy_from_spec,
     top_frequency_hz,
 )
+from ast_toolkit.policies.battery import battery_policy
 from ast_toolkit.policies.branch import SEGMENT_SHAPE, branch_policy
 from ast_toolkit.policies.event import EVENT_DIM, event_policy
 from ast_toolkit.policies.families import FAMILY_DIMS, family_policy
@@ -354,6 +357,8 @@ def parameterisation(name: str, hidden: int = 16, harmonics: int = 4,
     if name in FAMILY_DIMS:  # the input families (ast_toolkit.policies.families)
         return Parameterisation(name, FAMILY_DIMS[name], lambda th, **kw: family_policy(name, th, frame_s=frame_s), 0.5,
                                 bounded=True)
+    if name == "battery":  # the scripted attacks engineers fly first, by number (ast_toolkit.policies.battery)
+        return Parameterisation("battery", 1, lambda th, **kw: battery_policy(th, frame_s=frame_s), 0.5, bounded=True)
     if name == "branch":  # the branching search's chains of segments (ast_toolkit.policies.branch)
         return Parameterisation("branch", len(SEGMENT_SHAPE), lambda th, **kw: branch_policy(th, frame_s, **kw), 0.5,
                                 bounded=True)
@@ -390,4 +395,4 @@ def _gaussian_or_given(theta: np.ndarray, hidden: int, policy: dict | None = Non
 
 
 PARAMETERISATIONS = ("mlp", "linear", "fourier", "tone", "gaussian_mlp", "event", "square", "pulse", "m3211",
-                     "piecewise", "branch", "portfolio")
+                     "piecewise", "battery", "branch", "portfolio")

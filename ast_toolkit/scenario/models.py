@@ -145,14 +145,16 @@ class CampaignConfig(Section):
         "portfolio", "Attacker name: one of those `ast-toolkit agents` lists (docs/attackers.md describes "
         "them).",
         min_length=1, max_length=50, pattern=SLUG_PATTERN)
-    policy: Literal["mlp", "linear", "fourier", "tone", "event", "square", "pulse", "m3211", "piecewise"] | None = _field(
+    policy: Literal["mlp", "linear", "fourier", "tone", "event", "square", "pulse", "m3211", "piecewise",
+                    "battery"] | None = _field(
         None, 'Candidate policies: "mlp" (closed loop, 322 weights with hidden = 16), "linear" (closed loop, '
         '36 weights), "fourier" (open-loop signal of time, 2 (1 + 2 harmonics) coefficients), "tone" '
         '(amplitude, frequency, delay) or "event" (two phases that start at events: a height, flare entry, '
         "the main-gear contact, a lane's mode change; and the delay: 11 numbers in [-1, 1]), or an input family "
         'engineers test first, started at an event or a height: "square" (square waves and bang-bang from '
         'the lane rate), "pulse" (steps, pulses, doublets), "m3211" (the 3-2-1-1) or "piecewise" (sticky '
-        "piecewise-constant over the episode). Leave out for "
+        "piecewise-constant over the episode), or \"battery\" (one number naming one of the 139 scripted attacks "
+        "engineers fly first; grid search with points = 139 flies each once). Leave out for "
         "the attacker's own default; the portfolio (the default attacker) takes none: each of its arms names "
         "its own.", example="mlp")
     hidden: int = _field(16, "Hidden units of the mlp policy, and of each of the two layers of the SAC actor.",
@@ -218,7 +220,8 @@ class CampaignConfig(Section):
                           {"agent": "cmaes", "policy": "tone", "share": 1.0, "flat": "sobol", "corners": True},
                           {"agent": "random", "policy": "event", "share": 2.0},
                           {"agent": "random", "policy": "square", "share": 1.0},
-                          {"agent": "random", "policy": "pulse", "share": 1.0}]})
+                          {"agent": "random", "policy": "pulse", "share": 1.0},
+                          {"agent": "grid", "policy": "battery", "params": {"points": 139}, "share": 6.0}]})
 
     @field_validator("address", mode="after")
     @classmethod
