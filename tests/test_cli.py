@@ -158,7 +158,7 @@ def _bad_inputs(tmp_path):
          "error: --workers 100000: must be an integer between 0 and 512 (campaign.workers)"),
         (["run", "--workers", "-1"], "error: Invalid value for '--workers'"),
         (["run", "--policy", "nope"],
-         "error: --policy 'nope': must be \"mlp\", \"linear\", \"fourier\", \"tone\", \"event\", \"square\", \"pulse\", \"m3211\" or \"piecewise\" (campaign.policy)"),
+         "error: --policy 'nope': must be \"mlp\", \"linear\", \"fourier\", \"tone\", \"event\", \"square\", \"pulse\", \"m3211\", \"piecewise\" or \"battery\" (campaign.policy)"),
         (["run", "--backend", "nope"], "error: --backend 'nope': must be \"process\", \"serial\" or \"ray\" (campaign.backend)"),
         (["run", "--backend", "ray", "--address", "head:99999"],
          "error: --address 'head:99999': the port must be between 1 and 65535 (HOST:PORT or auto) (campaign.address)"),
