@@ -59,7 +59,8 @@ def battery() -> Iterator[dict[str, Any]]:
             yield {"kind": "waveform", "params": {"pattern": pattern, "trigger": trigger, "height_ft": height}}
 
 
-BATTERY_SIZE = sum(1 for _ in battery())
+_SPECS = tuple(battery())
+BATTERY_SIZE = len(_SPECS)
 
 
 def battery_attack(spec: dict[str, Any], frame_s: float = DEFAULT_FRAME_S) -> tuple[Policy, dict[str, Any]]:
@@ -70,9 +71,6 @@ def battery_attack(spec: dict[str, Any], frame_s: float = DEFAULT_FRAME_S) -> tu
         params["frame_s"] = frame_s
     flown = {"kind": spec["kind"], "params": params}
     return policy_from_spec(flown), flown
-
-
-_SPECS = tuple(battery())
 
 
 def battery_index(theta: np.ndarray | list[float]) -> int:

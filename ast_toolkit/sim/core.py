@@ -218,9 +218,7 @@ class LandingSim:
         obs = raw / self._obs_scale
         if self._unexposed:  # a signal a lane's law does not expose (NaN in the record) is 0 in the observation
             obs[np.isnan(obs)] = 0.0
-        # np.clip's values, without its wrapper's cost on every frame.
-        np.maximum(obs, -OBS_CLIP, out=obs)
-        return np.minimum(obs, OBS_CLIP, out=obs)
+        return np.minimum(np.maximum(obs, -OBS_CLIP, out=obs), OBS_CLIP, out=obs)  # np.clip's values, cheaper
 
     def _event(self, t_s: float, kind: str, **evidence) -> Event:
         ev = Event(t_s, kind, evidence)
